@@ -1,0 +1,134 @@
+"""The angle detector (paper Appendix F): the absolute arm angle of a reacher frame.
+
+Two methods, one interface:
+- `edges` (the paper's): grayscale, gradient-magnitude edge map, morphological opening, distance
+  of the remaining pixels to the image centre, the tip at the pixel whose distance is closest to
+  the known arm length. The tip pixel alone quantises the angle to ~2° at 64×64, so the angle is
+  refined to the gradient-weighted mean direction of the edge pixels around the tip's ray: both
+  long edges of the arm are symmetric about its axis, which makes the mean sub-pixel accurate.
+- `color`: the arm's known colour instead of edges, keeping only the connected region that touches
+  the hub, with the same tip and refinement. Textured backgrounds are full of edges, which is where
+  `edges` fails; the arm's colour is what stays the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from clasp_cli.sim.reacher import ARM_COLOR, HALF_EXTENT, HUB_RADIUS
+
+METHODS = ("edges", "color")
+EDGE_THRESHOLD = 60.0  # Sobel magnitude on 0-255 grey; the arm/background step gives ~350
+COLOR_TOLERANCE = 110.0  # RGB distance at which a pixel stops counting as arm
+REFINE_WINDOW_DEG = 25.0
+
+
+@dataclass
+class _Grid:
+    x: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    hub_px: float
+
+
+_GRIDS: dict[int, _Grid] = {}
+
+
+def _grid(size: int) -> _Grid:
+    if size not in _GRIDS:
+        ys, xs = np.mgrid[0:size, 0:size].astype(np.float32)
+        x = xs + 0.5 - size / 2  # pixel centres; y up, as displayed
+        y = size / 2 - (ys + 0.5)
+        _GRIDS[size] = _Grid(x, y, np.hypot(x, y), HUB_RADIUS * size / (2 * HALF_EXTENT))
+    return _GRIDS[size]
+
+
+def _edge_weights(frame: np.ndarray) -> np.ndarray:
+    gray = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    mag = cv2.magnitude(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3))
+    binary = (mag > EDGE_THRESHOLD).astype(np.uint8)
+    opened = cv2.morphologyEx(binary, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    # The threshold clips the two edge bands unevenly; weighting by the raw magnitude over the
+    # slightly grown support keeps each band centred on its edge, so the axis stays unbiased.
+    support = cv2.dilate(opened, np.ones((3, 3), np.uint8))
+    return mag * support
+
+
+def _color_weights(frame: np.ndarray, grid: _Grid) -> np.ndarray:
+    dist = np.linalg.norm(frame.astype(np.float32) - np.float32(ARM_COLOR) * 255, axis=-1)
+    w = np.clip(1.0 - dist / COLOR_TOLERANCE, 0.0, 1.0)
+    binary = cv2.morphologyEx((w > 0.3).astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    n, labels = cv2.connectedComponents(binary, connectivity=8)
+    if n <= 1:
+        return np.zeros_like(w)
+    # Keep the regions attached to the pivot: the arm starts at the hub, background blobs don't.
+    near_hub = labels[(grid.r < grid.hub_px + 2.5) & (labels > 0)]
+    keep = np.isin(labels, np.unique(near_hub)).astype(np.uint8)
+    return w * cv2.dilate(keep, np.ones((3, 3), np.uint8))
+
+
+def detect_angle(frame: np.ndarray, method: str = "edges", arm_length_px: float | None = None) -> float:
+    """Absolute angle (deg, [0, 360)) of one (H, W, 3) uint8 RGB frame; NaN if no arm is found.
+
+    `arm_length_px` is the pivot-to-tip length; None estimates it from the farthest arm pixels.
+    """
+    size = frame.shape[0]
+    grid = _grid(size)
+    w = _edge_weights(frame) if method == "edges" else _color_weights(frame, grid)
+    w = w * (grid.r > grid.hub_px + 2.5)
+    idx = np.flatnonzero(w)
+    if idx.size == 0:
+        return float("nan")
+    x, y, r, wv = grid.x.ravel()[idx], grid.y.ravel()[idx], grid.r.ravel()[idx], w.ravel()[idx]
+    length = float(np.percentile(r, 99)) if arm_length_px is None else arm_length_px
+    tip = int(np.argmin(np.abs(r - length)))
+    coarse = np.arctan2(y[tip], x[tip])
+    # Refinement: weighted mean direction of the arm pixels within a window around the tip ray.
+    dtheta = np.abs(np.angle(np.exp(1j * (np.arctan2(y, x) - coarse))))
+    sel = (dtheta < np.radians(REFINE_WINDOW_DEG)) & (r < length + 2.0)
+    if not sel.any():
+        return float(np.degrees(coarse) % 360)
+    ws = wv[sel] * r[sel]  # weight by radius: far pixels pin the direction better
+    return float(np.degrees(np.arctan2((ws * y[sel]).sum(), (ws * x[sel]).sum())) % 360)
+
+
+def detect_angles(
+    frames: np.ndarray, method: str = "edges", arm_length_px: np.ndarray | float | None = None
+) -> np.ndarray:
+    """Angles of (N, H, W, 3) frames; `arm_length_px` is one value, one per frame, or None."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}")
+    lengths = np.broadcast_to(
+        np.asarray(np.nan if arm_length_px is None else arm_length_px, np.float64), (len(frames),)
+    )
+    return np.array(
+        [
+            detect_angle(f, method, None if np.isnan(length) else float(length))
+            for f, length in zip(frames, lengths, strict=True)
+        ]
+    )
+
+
+def angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Signed difference a - b wrapped to [-180, 180)."""
+    return (np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0
+
+
+def error_stats(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """Absolute angular error statistics (deg); undetected frames are counted, not averaged."""
+    err = np.abs(angle_diff(pred, truth)).ravel()
+    ok = ~np.isnan(err)
+    e = err[ok]
+    stats = {"frames": int(err.size), "undetected": int((~ok).sum())}
+    if e.size:
+        stats.update(
+            mean=float(e.mean()),
+            std=float(e.std()),
+            median=float(np.median(e)),
+            p95=float(np.percentile(e, 95)),
+            max=float(e.max()),
+        )
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in stats.items()}
