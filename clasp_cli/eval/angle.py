@@ -23,7 +23,8 @@ from clasp_cli.sim.reacher import ARM_COLOR, HALF_EXTENT, HUB_RADIUS
 METHODS = ("edges", "color")
 EDGE_THRESHOLD = 60.0  # Sobel magnitude on 0-255 grey; the arm/background step gives ~350
 COLOR_TOLERANCE = 110.0  # RGB distance at which a pixel stops counting as arm
-REFINE_WINDOW_DEG = 25.0
+# Refinement windows (deg), one per pass; colour ends tighter, to leave background blobs out.
+REFINE_WINDOWS_DEG = {"edges": (25.0, 25.0, 25.0), "color": (25.0, 12.0, 12.0)}
 
 
 @dataclass
@@ -60,7 +61,7 @@ def _edge_weights(frame: np.ndarray) -> np.ndarray:
 def _color_weights(frame: np.ndarray, grid: _Grid) -> np.ndarray:
     dist = np.linalg.norm(frame.astype(np.float32) - np.float32(ARM_COLOR) * 255, axis=-1)
     w = np.clip(1.0 - dist / COLOR_TOLERANCE, 0.0, 1.0)
-    binary = cv2.morphologyEx((w > 0.3).astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    binary = cv2.morphologyEx((w > 0.15).astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
     n, labels = cv2.connectedComponents(binary, connectivity=8)
     if n <= 1:
         return np.zeros_like(w)
@@ -68,6 +69,18 @@ def _color_weights(frame: np.ndarray, grid: _Grid) -> np.ndarray:
     near_hub = labels[(grid.r < grid.hub_px + 2.5) & (labels > 0)]
     keep = np.isin(labels, np.unique(near_hub)).astype(np.uint8)
     return w * cv2.dilate(keep, np.ones((3, 3), np.uint8))
+
+
+def _ray_peak(theta: np.ndarray, w: np.ndarray) -> float:
+    """Direction of the ray from the pivot with the most arm weight (1° bins, smoothed over ±4°).
+
+    The arm fills one ray from hub to tip; a background blob of the arm's colour rarely does.
+    """
+    bins = ((np.degrees(theta) % 360).astype(np.int64)) % 360
+    hist = np.bincount(bins, weights=w, minlength=360)
+    kernel = np.ones(9)
+    smooth = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), kernel, mode="valid")
+    return float(np.radians(np.argmax(smooth) + 0.5))
 
 
 def detect_angle(frame: np.ndarray, method: str = "edges", arm_length_px: float | None = None) -> float:
@@ -84,15 +97,24 @@ def detect_angle(frame: np.ndarray, method: str = "edges", arm_length_px: float 
         return float("nan")
     x, y, r, wv = grid.x.ravel()[idx], grid.y.ravel()[idx], grid.r.ravel()[idx], w.ravel()[idx]
     length = float(np.percentile(r, 99)) if arm_length_px is None else arm_length_px
-    tip = int(np.argmin(np.abs(r - length)))
-    coarse = np.arctan2(y[tip], x[tip])
-    # Refinement: weighted mean direction of the arm pixels within a window around the tip ray.
-    dtheta = np.abs(np.angle(np.exp(1j * (np.arctan2(y, x) - coarse))))
-    sel = (dtheta < np.radians(REFINE_WINDOW_DEG)) & (r < length + 2.0)
-    if not sel.any():
-        return float(np.degrees(coarse) % 360)
-    ws = wv[sel] * r[sel]  # weight by radius: far pixels pin the direction better
-    return float(np.degrees(np.arctan2((ws * y[sel]).sum(), (ws * x[sel]).sum())) % 360)
+    theta = np.arctan2(y, x)
+    if method == "edges":
+        tip = int(np.argmin(np.abs(r - length)))
+        est = np.arctan2(y[tip], x[tip])
+    else:
+        est = _ray_peak(theta, wv * (r < length))
+    # Refinement: weighted mean direction of the pixels within a window around the current
+    # estimate, re-centred a few times. The tip pixel of a wide, short arm is a corner, off the
+    # axis; re-centring makes the window symmetric about the axis, and the mean unbiased.
+    ws_all = wv * r  # weight by radius: far pixels pin the direction better
+    near = r < length + 2.0
+    for window in REFINE_WINDOWS_DEG[method]:
+        sel = near & (np.abs(np.angle(np.exp(1j * (theta - est)))) < np.radians(window))
+        if not sel.any():
+            break
+        ws = ws_all[sel]
+        est = np.arctan2((ws * y[sel]).sum(), (ws * x[sel]).sum())
+    return float(np.degrees(est) % 360)
 
 
 def detect_angles(
