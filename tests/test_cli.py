@@ -1,0 +1,80 @@
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from clasp_cli.cli import app
+
+SUBCOMMANDS = ["gen-data", "train", "fit-map", "transplant", "predict", "servo", "eval-angle"]
+runner = CliRunner()
+
+
+def run(*args: str):
+    return runner.invoke(app, list(args))
+
+
+def test_help_lists_the_seven_subcommands() -> None:
+    res = run("--help")
+    assert res.exit_code == 0
+    for name in SUBCOMMANDS:
+        assert name in res.output
+
+
+@pytest.mark.parametrize("name", ["train", "fit-map", "transplant", "predict", "servo"])
+def test_unbuilt_subcommands_say_so_and_exit_2(name: str) -> None:
+    res = run(name, "--anything", "x")
+    assert res.exit_code == 2
+    assert "not built yet" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "d"
+    res = run("gen-data", "--out", str(out), "--train", "3", "--test", "2", "--seq-len", "5", "--preview", "1",
+              "--workers", "1", "--json", str(tmp_path / "g.json"))
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "g.json").read_text())
+    assert summary["frames"] == 25 and summary["frames_per_second"] > 0
+    res = run("eval-angle", str(out))
+    data = json.loads(res.stdout)
+    assert data["kind"] == "dataset" and data["error"]["max"] < 5
+    res = run("eval-angle", str(out / "preview" / "seq_000.mp4"), "--truth", str(out / "preview" / "labels.json"))
+    data = json.loads(res.stdout)
+    assert res.exit_code == 0 and data["frames"] == 5 and data["error"]["median"] < 2
+    res = run("eval-angle", str(out / "preview" / "seq_000" / "frame_03.png"), "--truth", str(out / "preview" / "labels.json"))
+    assert json.loads(res.stdout)["error"]["frames"] == 1
+
+
+def one_line_error(res, needle: str) -> None:
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert "Traceback" not in res.output
+
+
+def test_bad_inputs_fail_in_one_line(tmp_path: Path, tiny_plain: Path) -> None:
+    one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--variant", "neon"), "unknown variant")
+    one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--train", "0"), "must be > 0")
+    one_line_error(run("gen-data", "--out", str(tiny_plain), "--train", "1", "--test", "1"), "not empty")
+    assert not (tmp_path / "x").exists()
+    (tmp_path / "notes.txt").write_text("hi")
+    one_line_error(run("eval-angle", str(tmp_path / "notes.txt")), "not an image or a video")
+    video = tiny_plain / "preview" / "seq_000.mp4"
+    other = tmp_path / "labels.json"
+    other.write_text(json.dumps({"format": "clasp-labels", "version": 1, "items": {"x": {"angles": [1, 2]}}}))
+    one_line_error(run("eval-angle", str(video), "--truth", str(other)), "has 2 angles but the input has 6 frames")
+    other.write_text("{not json")
+    one_line_error(run("eval-angle", str(video), "--truth", str(other)), "not valid JSON")
+    one_line_error(run("eval-angle", str(video), "--method", "hough"), "unknown method")
+
+
+def test_installed_entry_point_runs_from_any_directory(tmp_path: Path) -> None:
+    exe = shutil.which("clasp") or str(Path(sys.executable).with_name("clasp"))
+    if not os.path.exists(exe):
+        pytest.skip("the clasp console script is not installed")
+    res = subprocess.run([exe, "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "eval-angle" in res.stdout
