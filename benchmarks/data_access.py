@@ -35,11 +35,20 @@ def main() -> None:
 
     cold = [one() for _ in range(args.batches)]
     warm = [one() for _ in range(args.batches)]
-    print(json.dumps({
-        "dataset": str(args.dataset), "batch": args.batch, "frames": args.frames,
-        "cold_ms_mean": round(1000 * float(np.mean(cold)), 3), "cold_ms_p95": round(1000 * float(np.percentile(cold, 95)), 3),
-        "warm_ms_mean": round(1000 * float(np.mean(warm)), 3), "warm_ms_p95": round(1000 * float(np.percentile(warm, 95)), 3),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "dataset": str(args.dataset),
+                "batch": args.batch,
+                "frames": args.frames,
+                "cold_ms_mean": round(1000 * float(np.mean(cold)), 3),
+                "cold_ms_p95": round(1000 * float(np.percentile(cold, 95)), 3),
+                "warm_ms_mean": round(1000 * float(np.mean(warm)), 3),
+                "warm_ms_p95": round(1000 * float(np.percentile(warm, 95)), 3),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -133,13 +133,104 @@ def _not_built(name: str, issue: str) -> None:
 
 
 for _name, _help in [
-    ("train", "Train the CLASP video model (or its baselines) on unlabeled video"),
     ("fit-map", "Ground the latent space: fit u->z and z->u maps on a few labeled sequences"),
-    ("transplant", "Transplant the motion of a donor video onto a recipient image"),
     ("predict", "Predict the video that an action sequence produces"),
     ("servo", "Plan to a goal image with CEM in the learned action space"),
 ]:
     _not_built(_name, _help)
+
+
+@app.command("train")
+@guarded
+def train_cmd(
+    data: Annotated[Path, typer.Option(help="Dataset folder (from gen-data).")],
+    out: Annotated[Path, typer.Option(help="Run folder: checkpoints, metrics.jsonl, sample GIFs.")],
+    dataset: Annotated[str, typer.Option(help="Dataset kind (reacher).")] = "reacher",
+    model: Annotated[str, typer.Option(help="clasp | baseline (no composability).")] = "clasp",
+    preset: Annotated[
+        str, typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU).")
+    ] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Training steps (default: the preset's).")] = None,
+    batch_size: Annotated[Optional[int], typer.Option(help="Batch size (default: the preset's).")] = None,
+    lr: Annotated[Optional[float], typer.Option(help="Adam learning rate (default: the preset's).")] = None,
+    beta_z: Annotated[Optional[float], typer.Option(help="KL weight on z (default: the preset's).")] = None,
+    independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    threads: Annotated[int, typer.Option(help="CPU threads (0: torch's default).")] = 0,
+    eval_every: Annotated[Optional[int], typer.Option(help="Steps between latent/transplant evaluations.")] = None,
+    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last checkpoint.")] = False,
+) -> None:
+    """Train the CLASP video model (or its baseline) on unlabeled video."""
+    from clasp_cli.model.config import PRESETS
+    from clasp_cli.model.config import preset as get_preset
+    from clasp_cli.train import train
+
+    if dataset != "reacher":
+        raise ClaspError(f"unknown dataset {dataset!r} (only reacher so far)")
+    if model not in ("clasp", "baseline"):
+        raise ClaspError(f"unknown model {model!r}: choose clasp or baseline")
+    if preset not in PRESETS:
+        raise ClaspError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
+    if device not in ("auto", "cpu", "cuda"):
+        raise ClaspError(f"unknown device {device!r}: choose auto, cpu or cuda")
+    mcfg, tcfg = get_preset(preset)
+    mcfg.composable = model == "clasp"
+    for name, value in [("beta_z", beta_z), ("independence", independence)]:
+        if value is not None:
+            setattr(mcfg, name, value)
+    for name, value in [("steps", steps), ("batch_size", batch_size), ("lr", lr), ("eval_every", eval_every)]:
+        if value is not None:
+            if value <= 0:
+                raise ClaspError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+            setattr(tcfg, name, value)
+    tcfg.seed, tcfg.threads = seed, threads
+    emit_json(train(data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset), None)
+
+
+@app.command("transplant")
+@guarded
+def transplant_cmd(
+    donor: Annotated[
+        Optional[Path], typer.Argument(help="Donor video (or frame folder) whose motion is copied.")
+    ] = None,
+    recipient: Annotated[
+        Optional[Path], typer.Argument(help="Recipient image, or video whose frames condition.")
+    ] = None,
+    checkpoint: Annotated[
+        Optional[list[str]],
+        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several in --data mode."),
+    ] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = None,
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    side_by_side: Annotated[bool, typer.Option(help="Put the donor next to the result.")] = False,
+    data: Annotated[
+        Optional[Path], typer.Option(help="Evaluation mode: transplant between test sequences of this dataset.")
+    ] = None,
+    sequences: Annotated[int, typer.Option(help="Evaluation mode: number of donor/recipient pairs.")] = 100,
+    plot: Annotated[
+        Optional[Path], typer.Option(help="Evaluation mode: write the latent PCA figure (paper Fig. 3) here.")
+    ] = None,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+) -> None:
+    """Transplant the motion of a donor video onto a recipient image (or, with --data, measure it)."""
+    from clasp_cli import tasks
+
+    if data is not None:
+        if donor is not None or recipient is not None:
+            raise ClaspError("--data evaluates on a dataset: give no DONOR/RECIPIENT")
+        emit_json(tasks.evaluate_transplant(data, checkpoint or [None], sequences, plot, device), json_out)
+        return
+    if donor is None or recipient is None:
+        raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
+    if out is None:
+        raise ClaspError("--out is required (e.g. --out transplant.mp4)")
+    if checkpoint and len(checkpoint) > 1:
+        raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
+    emit_json(
+        tasks.transplant_files(donor, recipient, checkpoint[0] if checkpoint else None, out, side_by_side, device),
+        json_out,
+    )
 
 
 @app.command("eval-angle")

@@ -19,8 +19,28 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
         subprocess.run(
-            [sys.executable, "-m", "clasp_cli.cli", "gen-data", "--out", str(data), "--train", "1", "--test", "3",
-             "--seq-len", "11", "--preview", "3", "--seed", "2026", "--workers", "1", "--json", str(Path(tmp) / "g.json")],
+            [
+                sys.executable,
+                "-m",
+                "clasp_cli.cli",
+                "gen-data",
+                "--out",
+                str(data),
+                "--train",
+                "1",
+                "--test",
+                "3",
+                "--seq-len",
+                "11",
+                "--preview",
+                "3",
+                "--seed",
+                "2026",
+                "--workers",
+                "1",
+                "--json",
+                str(Path(tmp) / "g.json"),
+            ],
             check=True,
         )
         preview = data / "preview"
@@ -36,10 +56,14 @@ def main() -> None:
             "start.png": items["seq_002/frame_00.png"],
             "goal.png": items["seq_002/frame_05.png"],
         }
-        doc = {"format": "clasp-labels", "version": 1, "image_size": 64,
-               "angle_convention": "degrees, counter-clockwise as displayed, 0 = pointing right",
-               "note": "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5]),
-               "items": labels}
+        doc = {
+            "format": "clasp-labels",
+            "version": 1,
+            "image_size": 64,
+            "angle_convention": "degrees, counter-clockwise as displayed, 0 = pointing right",
+            "note": "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5]),
+            "items": labels,
+        }
         (HERE / "labels.json").write_text(json.dumps(doc, indent=1) + "\n")
 
 

@@ -34,8 +34,23 @@ def test_unbuilt_subcommands_say_so_and_exit_2(name: str) -> None:
 
 def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "d"
-    res = run("gen-data", "--out", str(out), "--train", "3", "--test", "2", "--seq-len", "5", "--preview", "1",
-              "--workers", "1", "--json", str(tmp_path / "g.json"))
+    res = run(
+        "gen-data",
+        "--out",
+        str(out),
+        "--train",
+        "3",
+        "--test",
+        "2",
+        "--seq-len",
+        "5",
+        "--preview",
+        "1",
+        "--workers",
+        "1",
+        "--json",
+        str(tmp_path / "g.json"),
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "g.json").read_text())
     assert summary["frames"] == 25 and summary["frames_per_second"] > 0
@@ -45,7 +60,9 @@ def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
     res = run("eval-angle", str(out / "preview" / "seq_000.mp4"), "--truth", str(out / "preview" / "labels.json"))
     data = json.loads(res.stdout)
     assert res.exit_code == 0 and data["frames"] == 5 and data["error"]["median"] < 2
-    res = run("eval-angle", str(out / "preview" / "seq_000" / "frame_03.png"), "--truth", str(out / "preview" / "labels.json"))
+    res = run(
+        "eval-angle", str(out / "preview" / "seq_000" / "frame_03.png"), "--truth", str(out / "preview" / "labels.json")
+    )
     assert json.loads(res.stdout)["error"]["frames"] == 1
 
 

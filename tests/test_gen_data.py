@@ -45,7 +45,9 @@ def test_agents_test_arm_is_held_out(tmp_path: Path) -> None:
     train_arms = set(zip(tr.arm_length.round(4), tr.arm_half_width.round(4), strict=True))
     assert len(train_arms) > 5
     assert all(a in AGENT_LENGTHS or np.isclose(a, AGENT_LENGTHS).any() for a, _ in train_arms)
-    assert np.allclose(te.arm_length, TEST_AGENT.arm_length) and np.allclose(te.arm_half_width, TEST_AGENT.arm_half_width)
+    assert np.allclose(te.arm_length, TEST_AGENT.arm_length) and np.allclose(
+        te.arm_half_width, TEST_AGENT.arm_half_width
+    )
     assert not np.isclose(AGENT_LENGTHS, TEST_AGENT.arm_length).any()
     assert not np.isclose(AGENT_HALF_WIDTHS, TEST_AGENT.arm_half_width).any()
     assert len(AGENT_LENGTHS) * len(AGENT_HALF_WIDTHS) == 72

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli import __version__
-from clasp_cli.data.labels import write_labels
 from clasp_cli.data.dataset import (
     FORMAT,
     FORMAT_VERSION,
@@ -26,6 +25,7 @@ from clasp_cli.data.dataset import (
     array_shapes,
     contents_checksum,
 )
+from clasp_cli.data.labels import write_labels
 from clasp_cli.errors import ClaspError
 from clasp_cli.media import write_image, write_video
 from clasp_cli.progress import progress_bar
@@ -67,7 +67,9 @@ class GenConfig:
         if self.size < 16:
             raise ClaspError(f"--size must be >= 16, got {self.size}")
         if not 0 <= self.action_min <= self.action_max < 360:
-            raise ClaspError(f"action range must satisfy 0 <= min <= max < 360, got [{self.action_min}, {self.action_max}]")
+            raise ClaspError(
+                f"action range must satisfy 0 <= min <= max < 360, got [{self.action_min}, {self.action_max}]"
+            )
         if self.supersample < 1:
             raise ClaspError(f"--supersample must be >= 1, got {self.supersample}")
 
@@ -150,8 +152,9 @@ def prepare_out(out: Path, overwrite: bool) -> Path:
     return tmp
 
 
-def generate(cfg: GenConfig, out: Path, workers: int = 0, preview: int = 0, overwrite: bool = False,
-             show_progress: bool = True) -> dict:
+def generate(
+    cfg: GenConfig, out: Path, workers: int = 0, preview: int = 0, overwrite: bool = False, show_progress: bool = True
+) -> dict:
     """Render a dataset into `out`; returns the manifest plus throughput figures."""
     cfg.validate()
     if preview < 0:
@@ -207,14 +210,23 @@ def generate(cfg: GenConfig, out: Path, workers: int = 0, preview: int = 0, over
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     frames = total
-    return {"out": str(out), "manifest": manifest, "frames": frames, "seconds": round(seconds, 3),
-            "frames_per_second": round(frames / seconds, 1), "workers": workers}
+    return {
+        "out": str(out),
+        "manifest": manifest,
+        "frames": frames,
+        "seconds": round(seconds, 3),
+        "frames_per_second": round(frames / seconds, 1),
+        "workers": workers,
+    }
 
 
 def _appearance_manifest(cfg: GenConfig) -> dict:
     if cfg.variant == "agents":
-        return {"train_lengths": list(AGENT_LENGTHS), "train_half_widths": list(AGENT_HALF_WIDTHS),
-                "test": TEST_AGENT.to_dict()}
+        return {
+            "train_lengths": list(AGENT_LENGTHS),
+            "train_half_widths": list(AGENT_HALF_WIDTHS),
+            "test": TEST_AGENT.to_dict(),
+        }
     return {"train": TEST_AGENT.to_dict(), "test": TEST_AGENT.to_dict()}
 
 
@@ -230,9 +242,11 @@ def write_preview(ds: ReacherDataset, folder: Path, k: int) -> None:
         (folder / name).mkdir()
         for t, f in enumerate(frames):
             write_image(folder / name / f"frame_{t:02d}.png", f)
-        label = {"angles": [round(float(a), 4) for a in split.angles[i]],
-                 "actions": [round(float(a), 4) for a in split.actions[i]],
-                 "arm_length_px": round(float(split.arm_length_px()[i]), 4)}
+        label = {
+            "angles": [round(float(a), 4) for a in split.angles[i]],
+            "actions": [round(float(a), 4) for a in split.actions[i]],
+            "arm_length_px": round(float(split.arm_length_px()[i]), 4),
+        }
         items[f"{name}.mp4"] = label
         items[name] = label
         for t, a in enumerate(label["angles"]):

@@ -20,9 +20,13 @@ FORMAT = "clasp-labels"
 
 def write_labels(path: Path, items: dict[str, dict], image_size: int) -> None:
     """Write a labels JSON for `items` (key: path relative to the labels file)."""
-    doc = {"format": FORMAT, "version": 1, "image_size": image_size,
-           "angle_convention": "degrees, counter-clockwise as displayed, 0 = pointing right",
-           "items": items}
+    doc = {
+        "format": FORMAT,
+        "version": 1,
+        "image_size": image_size,
+        "angle_convention": "degrees, counter-clockwise as displayed, 0 = pointing right",
+        "items": items,
+    }
     Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
 

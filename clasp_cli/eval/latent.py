@@ -1,0 +1,99 @@
+"""What the latent z carries: PCA structure (paper §4.1, Fig. 3) and probes for action vs pose.
+
+A disentangled z predicts the action u (R² near 1) and nothing of the absolute pose (R² near 0)
+under a *non-linear* probe: linear probes miss codes that carry both, folded together.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from clasp_cli.data.dataset import Split
+from clasp_cli.model.clasp import CLASP
+
+
+def frame_pairs(split: Split, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n random consecutive test pairs: frames (n, 2, S, S, 3), actions u (n,), previous angles (n,)."""
+    rng = np.random.default_rng(seed)
+    seqs = rng.integers(0, len(split), n)
+    ts = rng.integers(1, split.frames.shape[1], n)
+    order = np.argsort(seqs, kind="stable")  # memory-map friendly
+    seqs, ts = seqs[order], ts[order]
+    frames = np.stack([split.frames[s, t - 1 : t + 1] for s, t in zip(seqs, ts, strict=True)])
+    return frames, split.actions[seqs, ts - 1].astype(np.float64), split.angles[seqs, ts - 1].astype(np.float64)
+
+
+def to_tensor(frames: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
+    """uint8 (..., S, S, 3) → float (..., 3, S, S) in [0, 1]."""
+    t = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
+    return t.movedim(-1, -3).float().div_(255.0)
+
+
+@torch.no_grad()
+def posterior_means(model: CLASP, frames: np.ndarray, batch: int = 250) -> np.ndarray:
+    """Posterior means of (n, 2, S, S, 3) pairs: (n, z_dim)."""
+    device = next(model.parameters()).device
+    out = [model.posterior_means(to_tensor(frames[i : i + batch], device))[:, 0] for i in range(0, len(frames), batch)]
+    return torch.cat(out).cpu().numpy().astype(np.float64)
+
+
+def r2(pred: np.ndarray, y: np.ndarray) -> float:
+    """Coefficient of determination, averaged over target columns."""
+    y = y.reshape(len(y), -1)
+    pred = pred.reshape(len(pred), -1)
+    ss_res = ((y - pred) ** 2).sum(0)
+    ss_tot = ((y - y.mean(0)) ** 2).sum(0)
+    return float(np.mean(1.0 - ss_res / np.maximum(ss_tot, 1e-12)))
+
+
+def knn_r2(x: np.ndarray, y: np.ndarray, k: int = 10) -> float:
+    """Two-fold k-nearest-neighbour regression R² of y from x (standardised)."""
+    x = (x - x.mean(0)) / (x.std(0) + 1e-8)
+    half = len(x) // 2
+    preds, trues = [], []
+    for tr, te in [(slice(0, half), slice(half, None)), (slice(half, None), slice(0, half))]:
+        d = ((x[te, None, :] - x[None, tr, :]) ** 2).sum(-1)
+        nn_idx = np.argpartition(d, k, axis=1)[:, :k]
+        preds.append(y[tr][nn_idx].mean(1))
+        trues.append(y[te])
+    return r2(np.concatenate(preds), np.concatenate(trues))
+
+
+def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-fold least-squares R² of y from x."""
+    half = len(x) // 2
+    xa = np.concatenate([x, np.ones((len(x), 1))], 1)
+    preds, trues = [], []
+    for tr, te in [(slice(0, half), slice(half, None)), (slice(half, None), slice(0, half))]:
+        w, *_ = np.linalg.lstsq(xa[tr], y[tr], rcond=None)
+        preds.append(xa[te] @ w)
+        trues.append(y[te])
+    return r2(np.concatenate(preds), np.concatenate(trues))
+
+
+def latent_report(model: CLASP, split: Split, n: int = 1000, seed: int = 0) -> tuple[dict, np.ndarray, np.ndarray]:
+    """PCA of the posterior means of n test pairs, and what they predict (u, the pose).
+
+    Returns the report, the first two principal components (n, 2) and the true actions (n,).
+    """
+    frames, u, prev_angle = frame_pairs(split, n, seed)
+    mu = posterior_means(model, frames)
+    centred = mu - mu.mean(0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    var = s**2 / max(np.sum(s**2), 1e-12)
+    pcs = centred @ vt[:2].T
+    pc1 = pcs[:, 0]
+    pearson = float(np.corrcoef(pc1, u)[0, 1]) if pc1.std() > 0 else 0.0
+    rad = np.radians(prev_angle)
+    pose = np.stack([np.cos(rad), np.sin(rad)], 1)
+    report = {
+        "pairs": int(n),
+        "pca_var_ratio": [round(float(v), 4) for v in var[:3]],
+        "pc1_pearson_u": round(abs(pearson), 4),
+        "knn_r2_u": round(knn_r2(mu, u), 4),
+        "knn_r2_pose": round(knn_r2(mu, pose), 4),
+        "linear_r2_u": round(linear_r2(mu, u), 4),
+        "linear_r2_pose": round(linear_r2(mu, pose), 4),
+    }
+    return report, pcs, u

@@ -1,0 +1,152 @@
+"""The CLASP model (paper §3.1–3.2, App. A–B): SVG-FP backbone, β-KL bottleneck, composability.
+
+One class; `composable=False` is the Denton & Fergus baseline. Frames are (B, T, 3, S, S) floats
+in [0, 1]. z_t is the latent of the transition from frame t-1 to frame t (index t-1 in arrays).
+"""
+
+from __future__ import annotations
+
+import random
+
+import torch
+from torch import nn
+
+from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.networks import Decoder, Encoder, GaussianMLP, LSTMStack, kernel_alignment, kl_std_normal, sample
+
+
+class CLASP(nn.Module):
+    """Stochastic video prediction whose latent is trained to be minimal and composable."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
+        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips)
+        self.posterior = GaussianMLP(2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim)
+        # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
+        self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
+        if cfg.composable:
+            self.composer = GaussianMLP(2 * cfg.z_dim, cfg.comp_hidden, cfg.z_dim)
+
+    # --- pieces -------------------------------------------------------------------------------
+
+    def encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """All frames in one batched call: g (B, T, g_dim) and skip features of frame 0."""
+        b, t = frames.shape[:2]
+        g, feats = self.encoder(frames.flatten(0, 1))
+        first = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats] if self.cfg.skips else None
+        return g.view(b, t, -1), first
+
+    def decode(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None) -> torch.Tensor:
+        """Decode (B, N, g_dim) in one call; skips (from frame 0) are shared over N."""
+        b, n = g.shape[:2]
+        feats = None
+        if skip_feats is not None:
+            feats = [f[:, None].expand(-1, n, *f.shape[1:]).flatten(0, 1) for f in skip_feats]
+        x = self.decoder(g.flatten(0, 1), feats)
+        return x.view(b, n, *x.shape[1:])
+
+    def infer(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """q(z_t | x_t, x_{t-1}) for every consecutive pair: (mu, logvar), each (B, T-1, z_dim)."""
+        return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
+
+    def unroll(self, g_cond: torch.Tensor, latents: torch.Tensor, indicator: float = 0.0) -> torch.Tensor:
+        """The generator: LSTM(LSTM(x_{t-2}, z_{t-1}), z_t).
+
+        g_cond (B, K, g_dim) are the encoded conditioning frames, latents (B, N, z_dim) with N >= K-1.
+        Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that
+        its own previous output: predictions are never re-encoded. Returns (B, N, g_dim).
+        """
+        b, k = g_cond.shape[:2]
+        state = self.generator.init_state(b, latents.device)
+        flag = latents.new_full((b, 1), indicator)
+        out, prev = [], None
+        for t in range(latents.shape[1]):
+            inp = g_cond[:, t] if t < k else prev
+            prev, state = self.generator(torch.cat([inp, latents[:, t], flag], dim=-1), state)
+            out.append(prev)
+        return torch.stack(out, dim=1)
+
+    def compose(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """MLP_comp applied iteratively over C consecutive latents (B, C, z) → q(ν) (mu, logvar)."""
+        mu, logvar = self.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))
+        for i in range(2, z.shape[1]):
+            mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
+        return mu, logvar
+
+    # --- training -----------------------------------------------------------------------------
+
+    def loss(self, frames: torch.Tensor, n_cond: int | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training objective L_pred + L_comp (+ the independence penalty); returns (loss, logs).
+
+        Reconstruction is the N(x̂, I) negative log-likelihood, 0.5·Σ(x − x̂)² over a frame's
+        pixels and channels (per-pixel means make the KL win and z collapse; MEASURED.md).
+        """
+        cfg = self.cfg
+        b, t = frames.shape[:2]
+        if n_cond is None:
+            n_cond = random.randint(1, cfg.n_cond) if (cfg.random_cond and self.training) else cfg.n_cond
+        g, skips = self.encode(frames)
+        mu, logvar = self.infer(g)
+        z = sample(mu, logvar)
+        g_pred = self.unroll(g[:, :n_cond], z)
+        targets = [frames[:, 1:]]
+        preds = [g_pred]
+        n_groups = (t - 1) // cfg.comp_len if cfg.composable else 0
+        if n_groups:
+            c = cfg.comp_len
+            nus, kl_nu = [], frames.new_zeros(())
+            for j in range(n_groups):
+                nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
+                nus.append(sample(nu_mu, nu_logvar))
+                kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
+            # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
+            g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=1.0)
+            preds.append(g_comp)
+            targets.append(frames[:, c : (n_groups + 1) * c : c])
+        x_hat = self.decode(torch.cat(preds, dim=1), skips)
+        sq = 0.5 * (x_hat - torch.cat(targets, dim=1)).pow(2).flatten(2).sum(-1)  # (B, N)
+        rec = sq[:, : t - 1].mean()
+        kl_z = kl_std_normal(mu, logvar).mean()
+        loss = rec + cfg.beta_z * kl_z
+        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": (2 * rec / frames[0, 0].numel()).item()}
+        if n_groups:
+            rec_comp = sq[:, t - 1 :].mean()
+            kl_nu = kl_nu / n_groups
+            loss = loss + rec_comp + cfg.beta_nu * kl_nu
+            logs.update(rec_comp=rec_comp.item(), kl_nu=kl_nu.item())
+        if cfg.independence > 0:
+            # An action is independent of the state it is applied in; the next pose is not. Penalise
+            # the dependence between z_t and the previous frame (kernel alignment, scale-free).
+            dep = kernel_alignment(mu.flatten(0, 1), g[:, :-1].detach().flatten(0, 1))
+            loss = loss + cfg.independence * dep
+            logs.update(dep=dep.item())
+        logs["loss"] = loss.item()
+        return loss, logs
+
+    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
+        return self.loss(frames)
+
+    # --- inference ----------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def posterior_means(self, frames: torch.Tensor) -> torch.Tensor:
+        """Posterior means of z for every consecutive frame pair: (B, T-1, z_dim)."""
+        g, _ = self.encode(frames)
+        return self.infer(g)[0]
+
+    @torch.no_grad()
+    def generate(self, cond: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+        """Roll out from conditioning frames (B, K, 3, S, S) with latents for the future steps.
+
+        Latents of the transitions between conditioning frames come from the posterior means;
+        `latents` (B, N, z_dim) drive the N frames after the last conditioning frame.
+        Returns the N predicted frames (B, N, 3, S, S).
+        """
+        g, skips = self.encode(cond)
+        k = cond.shape[1]
+        z_cond = self.infer(g)[0] if k > 1 else latents[:, :0]
+        g_pred = self.unroll(g, torch.cat([z_cond, latents], dim=1))
+        return self.decode(g_pred[:, k - 1 :], skips)

@@ -1,0 +1,79 @@
+"""Model and training configuration: plain data, saved into every checkpoint's config.json."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass
+class ModelConfig:
+    """Everything needed to rebuild a CLASP model (or its baseline)."""
+
+    image_size: int = 64
+    widths: tuple[int, ...] = (16, 32, 64, 128)  # encoder/decoder channels per resolution
+    g_dim: int = 128  # dim of CNN_e(x), paper App. B
+    z_dim: int = 10
+    lstm_hidden: int = 256
+    lstm_layers: int = 2
+    infer_hidden: tuple[int, ...] = (256, 128)  # MLP_infer
+    comp_hidden: tuple[int, ...] = (32, 32)  # MLP_comp
+    composable: bool = True  # False: the Denton & Fergus baseline
+    comp_len: int = 4  # C: latents composed into one trajectory latent
+    beta_z: float = 1e-2
+    beta_nu: float = 1e-8
+    # Weight of the penalty on how much of z can be predicted from the previous frame alone.
+    # An action is independent of the state it is applied in; the next pose is not.
+    independence: float = 0.0
+    skips: bool = False  # decoder skip connections from the first frame (static backgrounds)
+    n_cond: int = 5  # K: conditioning frames in training (App. A)
+    n_future: int = 10
+    random_cond: bool = True  # draw K from 1..n_cond per batch, so one start frame works too
+
+    @property
+    def seq_len(self) -> int:
+        return self.n_cond + self.n_future
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown model config keys: {sorted(unknown)}")
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kw)
+
+
+@dataclass
+class TrainConfig:
+    """How a model is trained."""
+
+    steps: int = 5000
+    batch_size: int = 16
+    lr: float = 2e-4
+    seed: int = 0
+    log_every: int = 25
+    eval_every: int = 500
+    sample_every: int = 2000
+    checkpoint_every: int = 250
+    grad_clip: float = 100.0
+    threads: int = 0  # 0: torch's default
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS: dict[str, dict] = {
+    # Sized for 2 CPU cores (see README for the measured cost per step).
+    "cpu": {"model": {"widths": (16, 32, 64, 128), "lstm_hidden": 256}, "train": {"lr": 2e-4}},
+    # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.
+    "paper": {"model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256}, "train": {"lr": 2e-4}},
+}
+
+
+def preset(name: str) -> tuple[ModelConfig, TrainConfig]:
+    """The model and training configuration of a named preset."""
+    p = PRESETS[name]
+    return ModelConfig(**p["model"]), TrainConfig(**p["train"])

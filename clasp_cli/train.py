@@ -1,0 +1,231 @@
+"""One training loop for every model: single process, or DistributedDataParallel under torchrun.
+
+A run folder holds `last/` (the newest checkpoint, with optimizer state for --resume),
+`metrics.jsonl` (one JSON object per logged step), and `samples/` (GIFs of posterior
+reconstructions and prior samples).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from clasp_cli.data.dataset import ReacherDataset, Split
+from clasp_cli.errors import ClaspError
+from clasp_cli.eval.latent import latent_report, to_tensor
+from clasp_cli.media import write_video
+from clasp_cli.model.checkpoint import load_trainer_state, save_checkpoint
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.progress import progress_bar
+from clasp_cli.transplant import transplant_eval
+
+
+class BatchSampler:
+    """Random batches of random `length`-frame windows from this rank's shard of a split."""
+
+    def __init__(self, split: Split, length: int, batch: int, seed: int, rank: int = 0, world: int = 1) -> None:
+        if split.frames.shape[1] < length:
+            raise ClaspError(f"sequences have {split.frames.shape[1]} frames; the model trains on {length}")
+        self.split, self.length, self.batch = split, length, batch
+        self.indices = np.arange(rank, len(split), world)  # the shard: every world-th sequence
+        if len(self.indices) < batch:
+            raise ClaspError(f"{len(self.indices)} training sequences per process, fewer than a batch of {batch}")
+        self.rng = np.random.default_rng([seed, rank])
+
+    def next(self) -> np.ndarray:
+        seqs = np.sort(self.rng.choice(self.indices, self.batch, replace=False))
+        start = self.rng.integers(0, self.split.frames.shape[1] - self.length + 1)
+        return np.asarray(self.split.frames[seqs, start : start + self.length])
+
+
+def _dist_info() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    return rank, world
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ClaspError("--device cuda asked for, but no CUDA device is available")
+    return torch.device(name)
+
+
+def _rng_state() -> dict:
+    return {
+        "torch": torch.get_rng_state().tolist(),
+        "python": list(random.getstate()[1]),
+        "python_pos": random.getstate()[2],
+    }
+
+
+def _set_rng_state(st: dict) -> None:
+    torch.set_rng_state(torch.tensor(st["torch"], dtype=torch.uint8))
+    random.setstate((3, tuple(st["python"]), st["python_pos"]))
+
+
+def check_data(ds: ReacherDataset, cfg: ModelConfig) -> None:
+    """The dataset must match the model's image size and be long enough."""
+    if ds.image_size != cfg.image_size:
+        raise ClaspError(f"dataset {ds.root} has {ds.image_size}px frames; the model preset expects {cfg.image_size}px")
+    if ds.seq_len < cfg.seq_len:
+        raise ClaspError(f"dataset {ds.root} has {ds.seq_len}-frame sequences; the model needs {cfg.seq_len}")
+
+
+def train(
+    data: Path,
+    out: Path,
+    model_cfg: ModelConfig,
+    train_cfg: TrainConfig,
+    device: str = "auto",
+    resume: bool = False,
+    show_progress: bool = True,
+    preset_name: str = "",
+) -> dict:
+    """Train (or resume) a run; returns the last logged metrics."""
+    rank, world = _dist_info()
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device == "cuda" else "gloo")
+    dev = _device(device)
+    if train_cfg.threads:
+        torch.set_num_threads(train_cfg.threads)
+    ds = ReacherDataset(data)
+    check_data(ds, model_cfg)
+    out = Path(out)
+    last = out / "last"
+    if resume and not last.is_dir():
+        raise ClaspError(f"--resume: {out} has no checkpoint to resume from")
+    if not resume and last.exists():
+        raise ClaspError(f"{out} already holds a run (pass --resume to continue it)")
+    if resume:
+        doc = json.loads((last / "config.json").read_text())
+        model_cfg = ModelConfig.from_dict(doc["model"])
+        steps = train_cfg.steps
+        train_cfg = TrainConfig(**{**doc["train"], "steps": steps})
+    torch.manual_seed(train_cfg.seed + rank)
+    random.seed(train_cfg.seed + rank)
+    model = CLASP(model_cfg).to(dev)
+    opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
+    sampler = BatchSampler(ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world)
+    step = 0
+    if resume:
+        from safetensors.torch import load_file
+
+        model.load_state_dict(load_file(str(last / "model.safetensors")))
+        trainer = load_trainer_state(last, opt)
+        step = trainer["step"]
+        sampler.rng.bit_generator.state = trainer["sampler"][rank] if world > 1 else trainer["sampler"][0]
+        _set_rng_state(trainer["rng"])
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    test = ds.split("test")
+    config = {
+        "train": train_cfg.to_dict(),
+        "preset": preset_name,
+        "data": {
+            "root": str(ds.root.resolve()),
+            "variant": ds.variant,
+            "sha256": ds.manifest["checksums"]["sha256"],
+            "image_size": ds.image_size,
+        },
+    }
+    is_main = rank == 0
+    if is_main:
+        (out / "samples").mkdir(parents=True, exist_ok=True)
+    log_path = out / "metrics.jsonl"
+    t_start, steps_done, logs = time.perf_counter(), 0, {}
+    fields = (
+        "loss {task.fields[loss]:.1f} rec {task.fields[rec]:.1f} KLz {task.fields[kl_z]:.2f} "
+        "KLν {task.fields[kl_nu]:.2f} {task.fields[sps]:.2f} step/s"
+    )
+    with progress_bar(
+        "train",
+        train_cfg.steps,
+        unit="steps",
+        enabled=show_progress and is_main,
+        fields=fields,
+        loss=0.0,
+        rec=0.0,
+        kl_z=0.0,
+        kl_nu=0.0,
+        sps=0.0,
+    ) as bar:
+        bar.advance(step)
+        while step < train_cfg.steps:
+            model.train()
+            batch = to_tensor(sampler.next(), dev)
+            loss, logs = net(batch)  # CLASP.forward is its loss, so DDP's hooks run
+            if not math.isfinite(logs["loss"]):
+                raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
+            opt.step()
+            step += 1
+            steps_done += 1
+            sps = steps_done / (time.perf_counter() - t_start)
+            bar.advance(1, loss=logs["loss"], rec=logs["rec"], kl_z=logs["kl_z"], kl_nu=logs.get("kl_nu", 0.0), sps=sps)
+            if not is_main:
+                continue
+            record = None
+            if step % train_cfg.log_every == 0 or step == train_cfg.steps:
+                record = {
+                    "step": step,
+                    **{k: round(v, 5) for k, v in logs.items()},
+                    "steps_per_s": round(sps, 4),
+                    "wall_s": round(time.perf_counter() - t_start, 1),
+                }
+            if step % train_cfg.eval_every == 0 or step == train_cfg.steps:
+                model.eval()
+                rep = latent_report(model, test, n=1000)[0]
+                tr = transplant_eval(model, test, n=100)
+                record = {
+                    **(record or {"step": step}),
+                    "latent": rep,
+                    "transplant_mean_err": tr.get("mean"),
+                    "transplant_per_step": tr.get("per_step_mean"),
+                }
+            if record is not None:
+                with open(log_path, "a") as fh:
+                    fh.write(json.dumps(record) + "\n")
+            if step % train_cfg.sample_every == 0 or step == train_cfg.steps:
+                write_samples(model, test, out / "samples", step)
+            if step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps:
+                trainer = {"step": step, "rng": _rng_state(), "sampler": [sampler.rng.bit_generator.state]}
+                save_checkpoint(last, model, config, opt, trainer)
+    if world > 1:
+        dist.barrier()
+    return {"step": step, **logs}
+
+
+@torch.no_grad()
+def write_samples(model: CLASP, split: Split, folder: Path, step: int, n: int = 6) -> None:
+    """GIFs (paper Fig. 8): ground truth | posterior reconstruction | prior samples, per row."""
+    model.eval()
+    cfg = model.cfg
+    frames = np.asarray(split.frames[:n, : cfg.seq_len])
+    x = to_tensor(frames, next(model.parameters()).device)
+    z_post = model.posterior_means(x)[:, cfg.n_cond - 1 :]
+    post = model.generate(x[:, : cfg.n_cond], z_post)
+    # Its own generator: sampling must not move the training RNG (a resumed run would diverge).
+    noise = torch.randn(z_post.shape, generator=torch.Generator().manual_seed(step)).to(z_post.device)
+    prior = model.generate(x[:, : cfg.n_cond], noise)
+    truth = x[:, cfg.n_cond :]
+    grid = torch.cat([torch.cat(list(v), dim=-1) for v in (truth, post, prior)], dim=-2)  # (T, 3, 3S, nS)
+    video = (grid.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
+    write_video(folder / f"step_{step:06d}.gif", video, fps=4)
+
+
+def config_summary(model_cfg: ModelConfig, train_cfg: TrainConfig) -> dict:
+    """Both configurations as one dict (for logs)."""
+    return {"model": asdict(model_cfg), "train": asdict(train_cfg)}

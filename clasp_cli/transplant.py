@@ -1,0 +1,55 @@
+"""Trajectory transplantation: the motion of a donor video, rolled out from a recipient's frames."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import torch
+
+from clasp_cli.data.dataset import Split
+from clasp_cli.eval.angle import angle_diff, detect_angles, error_stats
+from clasp_cli.eval.latent import to_tensor
+from clasp_cli.model.clasp import CLASP
+
+
+@torch.no_grad()
+def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray) -> np.ndarray:
+    """Donor (B, T, S, S, 3) and recipient (B, K, S, S, 3) uint8 → (B, T-1, S, S, 3) uint8.
+
+    z is the posterior mean of each consecutive donor pair; the rollout starts from the
+    recipient's frames (the last one is the starting state) and never sees a donor frame.
+    """
+    device = next(model.parameters()).device
+    z = model.posterior_means(to_tensor(donor, device))
+    out = model.generate(to_tensor(recipient, device), z)
+    return (out.movedim(-3, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
+
+
+def transplant_eval(
+    model: CLASP, split: Split, n: int = 100, steps: int = 10, seed: int = 0, method: str = "edges"
+) -> dict:
+    """Mean absolute angle error of transplants between different test sequences.
+
+    Target angle of output frame t: the recipient's true start angle plus the donor's true
+    rotations up to t; the output's angle is read by the angle detector.
+    """
+    steps = min(steps, split.frames.shape[1] - 1)
+    rng = np.random.default_rng(seed)
+    donors = rng.integers(0, len(split), n)
+    recipients = (donors + rng.integers(1, len(split), n)) % len(split)
+    outs = []
+    for lo in range(0, n, 50):
+        d, r = donors[lo : lo + 50], recipients[lo : lo + 50]
+        outs.append(transplant(model, np.asarray(split.frames[d, : steps + 1]), np.asarray(split.frames[r, :1])))
+    out = np.concatenate(outs)
+    lengths = np.repeat(split.arm_length_px()[recipients], steps)
+    detected = detect_angles(out.reshape(-1, *out.shape[2:]), method, lengths).reshape(n, steps)
+    target = split.angles[recipients, :1] + np.cumsum(split.actions[donors, :steps], axis=1)
+    err = np.abs(angle_diff(detected, target))
+    stats = error_stats(detected, target)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a step where nothing was detected
+        per_step = np.nanmean(err, axis=0)
+    stats["per_step_mean"] = [None if np.isnan(v) else round(float(v), 3) for v in per_step]
+    return stats

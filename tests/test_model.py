@@ -1,0 +1,68 @@
+import math
+
+import pytest
+import torch
+
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.networks import kernel_alignment, kl_std_normal
+
+TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
+
+
+def frames(b: int = 2, t: int = 5) -> torch.Tensor:
+    return torch.rand(b, t, 3, 64, 64)
+
+
+@pytest.mark.parametrize("composable", [True, False])
+def test_loss_is_finite_and_reports_its_parts(composable: bool) -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, composable=composable, comp_len=2))
+    loss, logs = m.loss(frames())
+    assert math.isfinite(loss.item())
+    assert ("kl_nu" in logs) == composable and ("rec_comp" in logs) == composable
+    loss.backward()
+    assert all(p.grad is not None for n, p in m.named_parameters() if not n.startswith("adversary"))
+
+
+def test_baseline_is_the_same_class_without_the_composer() -> None:
+    clasp, base = CLASP(ModelConfig(**TINY)), CLASP(ModelConfig(**TINY, composable=False))
+    assert hasattr(clasp, "composer") and not hasattr(base, "composer")
+    assert type(clasp) is type(base)
+
+
+def test_generator_never_sees_frames_after_conditioning() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY)).eval()
+    x = frames(1, 5)
+    z = torch.randn(1, 4, 10)
+    a = m.generate(x[:, :1], z)
+    x2 = x.clone()
+    x2[:, 1:] = torch.rand_like(x2[:, 1:])  # other future frames: the rollout must not change
+    b = m.generate(x2[:, :1], z)
+    torch.testing.assert_close(a, b)
+    assert a.shape == (1, 4, 3, 64, 64)
+    # a different latent gives a different rollout
+    assert not torch.allclose(m.generate(x[:, :1], z + 1.0), a)
+
+
+def test_independence_penalty_is_reported_and_differentiable() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, independence=5.0))
+    loss, logs = m.loss(frames(4))
+    assert 0.0 <= logs["dep"] <= 1.0
+    loss.backward()
+
+
+def test_kernel_alignment_separates_dependence_from_independence() -> None:
+    torch.manual_seed(0)
+    a = torch.randn(300, 3)
+    assert kernel_alignment(a, torch.randn(300, 5)) < 0.05
+    assert kernel_alignment(a, torch.cat([a.sin(), 10 * a], dim=1)) > 0.5
+    assert kernel_alignment(a, 100 * a) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_kl_of_standard_normal_is_zero() -> None:
+    mu, logvar = torch.zeros(3, 10), torch.zeros(3, 10)
+    assert torch.allclose(kl_std_normal(mu, logvar), torch.zeros(3))
+    assert (kl_std_normal(mu + 1, logvar) > 0).all()

@@ -1,0 +1,138 @@
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from clasp_cli.errors import ClaspError
+from clasp_cli.model.checkpoint import load_model
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.train import train
+
+TINY = dict(
+    widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3, comp_len=2
+)
+
+
+def tcfg(**kw) -> TrainConfig:
+    return TrainConfig(
+        **{
+            "steps": 4,
+            "batch_size": 2,
+            "lr": 1e-3,
+            "log_every": 1,
+            "eval_every": 1000,
+            "sample_every": 1000,
+            "checkpoint_every": 2,
+            **kw,
+        }
+    )
+
+
+def weights(run: Path) -> dict:
+    return load_file(str(run / "last" / "model.safetensors"))
+
+
+def test_training_writes_a_loadable_checkpoint_and_metrics(tiny_plain: Path, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    out = tmp_path / "run"
+    train(tiny_plain, out, ModelConfig(**TINY), tcfg(eval_every=4, sample_every=4), device="cpu", show_progress=False)
+    lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in lines] == [1, 2, 3, 4]
+    assert "latent" in lines[-1] and "pc1_pearson_u" in lines[-1]["latent"]
+    assert (out / "samples" / "step_000004.gif").stat().st_size > 0
+    model, doc = load_model(out / "last")
+    assert doc["kind"] == "clasp" and model.cfg.composable and doc["data"]["variant"] == "plain"
+    assert not list(out.glob(".*tmp*"))  # atomic writes leave nothing behind
+    with pytest.raises(ClaspError, match="already holds a run"):
+        train(tiny_plain, out, ModelConfig(**TINY), tcfg(), device="cpu", show_progress=False)
+
+
+def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path) -> None:
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    train(tiny_plain, straight, ModelConfig(**TINY), tcfg(steps=4), device="cpu", show_progress=False)
+    train(tiny_plain, split, ModelConfig(**TINY), tcfg(steps=2), device="cpu", show_progress=False)
+    train(tiny_plain, split, ModelConfig(**TINY), tcfg(steps=4), device="cpu", resume=True, show_progress=False)
+    a, b = weights(straight), weights(split)
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    steps = [json.loads(x)["step"] for x in (split / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4]
+
+
+def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
+    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = {"n": 0}
+    real = CLASP.loss
+
+    def poisoned(self, frames, n_cond=None):
+        loss, logs = real(self, frames, n_cond)
+        calls["n"] += 1
+        if calls["n"] >= 2:
+            loss, logs = loss * float("nan"), {**logs, "loss": float("nan")}
+        return loss, logs
+
+    monkeypatch.setattr(CLASP, "loss", poisoned)
+    out = tmp_path / "nan"
+    with pytest.raises(ClaspError, match="loss became nan at step 2"):
+        train(
+            tiny_plain, out, ModelConfig(**TINY), tcfg(steps=3, checkpoint_every=1), device="cpu", show_progress=False
+        )
+    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == 1
+    load_model(out / "last")
+
+
+def test_data_that_does_not_fit_the_model_is_refused(tiny_plain: Path, tmp_path: Path) -> None:
+    with pytest.raises(ClaspError, match="6-frame sequences; the model needs 15"):
+        train(tiny_plain, tmp_path / "r", ModelConfig(), tcfg(), device="cpu", show_progress=False)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_torchrun_ddp_two_processes_on_gloo(tiny_plain: Path, tmp_path: Path) -> None:
+    script = tmp_path / "ddp.py"
+    script.write_text(
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from clasp_cli.model.config import ModelConfig, TrainConfig\n"
+        "from clasp_cli.train import train\n"
+        f"tiny = {TINY!r}\n"
+        "train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=3, batch_size=2,"
+        " log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=3), device='cpu', show_progress=False)\n"
+    )
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc-per-node",
+            "2",
+            "--master-port",
+            str(_free_port()),
+            str(script),
+            str(tiny_plain),
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (out / "last" / "model.safetensors").exists()
+    steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3]  # only rank 0 writes
