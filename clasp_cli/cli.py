@@ -154,7 +154,13 @@ def train_cmd(
     batch_size: Annotated[Optional[int], typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[Optional[float], typer.Option(help="Adam learning rate (default: the preset's).")] = None,
     beta_z: Annotated[Optional[float], typer.Option(help="KL weight on z (default: the preset's).")] = None,
+    beta_nu: Annotated[
+        Optional[float], typer.Option(help="KL weight on the composed latent ν (default: the preset's).")
+    ] = None,
     independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
+    independence_warmup: Annotated[
+        Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
+    ] = None,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     threads: Annotated[int, typer.Option(help="CPU threads (0: torch's default).")] = 0,
@@ -176,7 +182,12 @@ def train_cmd(
         raise ClaspError(f"unknown device {device!r}: choose auto, cpu or cuda")
     mcfg, tcfg = get_preset(preset)
     mcfg.composable = model == "clasp"
-    for name, value in [("beta_z", beta_z), ("independence", independence)]:
+    for name, value in [
+        ("beta_z", beta_z),
+        ("beta_nu", beta_nu),
+        ("independence", independence),
+        ("independence_warmup", independence_warmup),
+    ]:
         if value is not None:
             setattr(mcfg, name, value)
     for name, value in [("steps", steps), ("batch_size", batch_size), ("lr", lr), ("eval_every", eval_every)]:

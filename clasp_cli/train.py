@@ -143,7 +143,7 @@ def train(
     if is_main:
         (out / "samples").mkdir(parents=True, exist_ok=True)
     log_path = out / "metrics.jsonl"
-    t_start, steps_done, logs = time.perf_counter(), 0, {}
+    t_start, steps_done, logs, data_s = time.perf_counter(), 0, {}, 0.0
     fields = (
         "loss {task.fields[loss]:.1f} rec {task.fields[rec]:.1f} KLz {task.fields[kl_z]:.2f} "
         "KLν {task.fields[kl_nu]:.2f} {task.fields[sps]:.2f} step/s"
@@ -163,8 +163,10 @@ def train(
         bar.advance(step)
         while step < train_cfg.steps:
             model.train()
+            t_data = time.perf_counter()
             batch = to_tensor(sampler.next(), dev)
-            loss, logs = net(batch)  # CLASP.forward is its loss, so DDP's hooks run
+            data_s += time.perf_counter() - t_data
+            loss, logs = net(batch, step)  # CLASP.forward is its loss, so DDP's hooks run
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
             opt.zero_grad(set_to_none=True)

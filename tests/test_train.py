@@ -73,8 +73,8 @@ def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     calls = {"n": 0}
     real = CLASP.loss
 
-    def poisoned(self, frames, n_cond=None):
-        loss, logs = real(self, frames, n_cond)
+    def poisoned(self, frames, n_cond=None, step=0):
+        loss, logs = real(self, frames, n_cond, step)
         calls["n"] += 1
         if calls["n"] >= 2:
             loss, logs = loss * float("nan"), {**logs, "loss": float("nan")}

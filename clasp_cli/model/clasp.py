@@ -77,7 +77,9 @@ class CLASP(nn.Module):
 
     # --- training -----------------------------------------------------------------------------
 
-    def loss(self, frames: torch.Tensor, n_cond: int | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, frames: torch.Tensor, n_cond: int | None = None, step: int = 0
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """The training objective L_pred + L_comp (+ the independence penalty); returns (loss, logs).
 
         Reconstruction is the N(x̂, I) negative log-likelihood, 0.5·Σ(x − x̂)² over a frame's
@@ -116,18 +118,21 @@ class CLASP(nn.Module):
             kl_nu = kl_nu / n_groups
             loss = loss + rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp.item(), kl_nu=kl_nu.item())
+        w = cfg.independence
+        if cfg.independence_warmup:
+            w *= min(max(step / cfg.independence_warmup - 1.0, 0.0), 1.0)
         if cfg.independence > 0:
             # An action is independent of the state it is applied in; the next pose is not. Penalise
             # the dependence between z_t and the previous frame (kernel alignment, scale-free).
             dep = kernel_alignment(mu.flatten(0, 1), g[:, :-1].detach().flatten(0, 1))
-            loss = loss + cfg.independence * dep
+            loss = loss + w * dep
             logs.update(dep=dep.item())
         logs["loss"] = loss.item()
         return loss, logs
 
-    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+    def forward(self, frames: torch.Tensor, step: int = 0) -> tuple[torch.Tensor, dict[str, float]]:
         """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames)
+        return self.loss(frames, step=step)
 
     # --- inference ----------------------------------------------------------------------------
 

@@ -24,6 +24,7 @@ class ModelConfig:
     # Weight of the penalty on how much of z can be predicted from the previous frame alone.
     # An action is independent of the state it is applied in; the next pose is not.
     independence: float = 0.0
+    independence_warmup: int = 0  # off for this many steps (z must first be used), then ramped up as long
     skips: bool = False  # decoder skip connections from the first frame (static backgrounds)
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
