@@ -158,6 +158,9 @@ def train_cmd(
         Optional[float], typer.Option(help="KL weight on the composed latent ν (default: the preset's).")
     ] = None,
     independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
+    comp_prefix: Annotated[
+        Optional[bool], typer.Option(help="Compose latents from the sequence start (see README).")
+    ] = None,
     independence_warmup: Annotated[
         Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
     ] = None,

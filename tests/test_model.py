@@ -25,6 +25,16 @@ def test_loss_is_finite_and_reports_its_parts(composable: bool) -> None:
     assert all(p.grad is not None for n, p in m.named_parameters() if not n.startswith("adversary"))
 
 
+def test_prefix_composition_decodes_every_cth_latent_from_frame_0() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, comp_len=2, comp_prefix=True))
+    z = torch.randn(3, 4, 10)
+    qs = m.compose_prefix(z, 2, 2)
+    assert len(qs) == 2 and qs[0][0].shape == (3, 10)
+    loss, logs = m.loss(frames(3))
+    assert math.isfinite(loss.item()) and "rec_comp" in logs
+
+
 def test_baseline_is_the_same_class_without_the_composer() -> None:
     clasp, base = CLASP(ModelConfig(**TINY)), CLASP(ModelConfig(**TINY, composable=False))
     assert hasattr(clasp, "composer") and not hasattr(base, "composer")

@@ -75,6 +75,16 @@ class CLASP(nn.Module):
             mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
         return mu, logvar
 
+    def compose_prefix(self, z: torch.Tensor, c: int, n: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """MLP_comp over z_1, z_2, ... from the start; the q(ν) after every C-th latent, n of them."""
+        mu, logvar = self.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))
+        out = [(mu, logvar)] if c == 2 else []
+        for i in range(2, n * c):
+            mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
+            if (i + 1) % c == 0:
+                out.append((mu, logvar))
+        return out
+
     # --- training -----------------------------------------------------------------------------
 
     def loss(
@@ -99,12 +109,21 @@ class CLASP(nn.Module):
         if n_groups:
             c = cfg.comp_len
             nus, kl_nu = [], frames.new_zeros(())
-            for j in range(n_groups):
-                nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
-                nus.append(sample(nu_mu, nu_logvar))
-                kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
-            # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
-            g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=1.0)
+            if cfg.comp_prefix:
+                for nu_mu, nu_logvar in self.compose_prefix(z, c, n_groups):
+                    nus.append(sample(nu_mu, nu_logvar))
+                    kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
+                # Each ν_j is decoded in one generator step from frame 0 to frame jC.
+                nu = torch.stack(nus, dim=1).flatten(0, 1)[:, None]
+                g0 = g[:, :1].expand(-1, n_groups, -1).flatten(0, 1)[:, None]
+                g_comp = self.unroll(g0, nu, indicator=1.0).view(b, n_groups, -1)
+            else:
+                for j in range(n_groups):
+                    nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
+                    nus.append(sample(nu_mu, nu_logvar))
+                    kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
+                # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
+                g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=1.0)
             preds.append(g_comp)
             targets.append(frames[:, c : (n_groups + 1) * c : c])
         x_hat = self.decode(torch.cat(preds, dim=1), skips)

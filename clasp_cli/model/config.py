@@ -19,6 +19,10 @@ class ModelConfig:
     comp_hidden: tuple[int, ...] = (32, 32)  # MLP_comp
     composable: bool = True  # False: the Denton & Fergus baseline
     comp_len: int = 4  # C: latents composed into one trajectory latent
+    # False: ν composes each window of C latents and is decoded from the window's first frame
+    # (the paper). True: ν composes every latent from the first, and each C-th ν is decoded from
+    # frame 0 — a rotation code's composition is then a sum over the whole sequence.
+    comp_prefix: bool = False
     beta_z: float = 1e-2
     beta_nu: float = 1e-8
     # Weight of the penalty on how much of z can be predicted from the previous frame alone.
