@@ -64,6 +64,16 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+def _not_built(name: str, issue: str) -> None:
+    @app.command(
+        name,
+        help=f"{issue} (not built yet).",
+        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    )
+    def _stub(ctx: typer.Context) -> None:
+        fail(f"'clasp {name}' is not built yet")
+
+
 @app.callback()
 def main(
     version: Annotated[
@@ -122,24 +132,6 @@ def gen_data(
     emit_json(result, json_out)
 
 
-def _not_built(name: str, issue: str) -> None:
-    @app.command(
-        name,
-        help=f"{issue} (not built yet).",
-        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
-    )
-    def _stub(ctx: typer.Context) -> None:
-        fail(f"'clasp {name}' is not built yet")
-
-
-for _name, _help in [
-    ("fit-map", "Ground the latent space: fit u->z and z->u maps on a few labeled sequences"),
-    ("predict", "Predict the video that an action sequence produces"),
-    ("servo", "Plan to a goal image with CEM in the learned action space"),
-]:
-    _not_built(_name, _help)
-
-
 @app.command("train")
 @guarded
 def train_cmd(
@@ -160,6 +152,9 @@ def train_cmd(
     independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
     comp_prefix: Annotated[
         Optional[bool], typer.Option(help="Compose latents from the sequence start (see README).")
+    ] = None,
+    comp_indicator: Annotated[
+        Optional[bool], typer.Option(help="Tell the generator a latent is composed (the paper's bit).")
     ] = None,
     independence_warmup: Annotated[
         Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
@@ -200,6 +195,9 @@ def train_cmd(
             setattr(tcfg, name, value)
     tcfg.seed, tcfg.threads = seed, threads
     emit_json(train(data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset), None)
+
+
+_not_built("fit-map", "Ground the latent space: fit u->z and z->u maps on a few labeled sequences")
 
 
 @app.command("transplant")
@@ -245,6 +243,10 @@ def transplant_cmd(
         tasks.transplant_files(donor, recipient, checkpoint[0] if checkpoint else None, out, side_by_side, device),
         json_out,
     )
+
+
+_not_built("predict", "Predict the video that an action sequence produces")
+_not_built("servo", "Plan to a goal image with CEM in the learned action space")
 
 
 @app.command("eval-angle")

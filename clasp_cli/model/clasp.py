@@ -109,6 +109,7 @@ class CLASP(nn.Module):
         if n_groups:
             c = cfg.comp_len
             nus, kl_nu = [], frames.new_zeros(())
+            flag = 1.0 if cfg.comp_indicator else 0.0
             if cfg.comp_prefix:
                 for nu_mu, nu_logvar in self.compose_prefix(z, c, n_groups):
                     nus.append(sample(nu_mu, nu_logvar))
@@ -116,14 +117,14 @@ class CLASP(nn.Module):
                 # Each ν_j is decoded in one generator step from frame 0 to frame jC.
                 nu = torch.stack(nus, dim=1).flatten(0, 1)[:, None]
                 g0 = g[:, :1].expand(-1, n_groups, -1).flatten(0, 1)[:, None]
-                g_comp = self.unroll(g0, nu, indicator=1.0).view(b, n_groups, -1)
+                g_comp = self.unroll(g0, nu, indicator=flag).view(b, n_groups, -1)
             else:
                 for j in range(n_groups):
                     nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
                     nus.append(sample(nu_mu, nu_logvar))
                     kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
                 # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
-                g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=1.0)
+                g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=flag)
             preds.append(g_comp)
             targets.append(frames[:, c : (n_groups + 1) * c : c])
         x_hat = self.decode(torch.cat(preds, dim=1), skips)

@@ -23,6 +23,9 @@ class ModelConfig:
     # (the paper). True: ν composes every latent from the first, and each C-th ν is decoded from
     # frame 0 — a rotation code's composition is then a sum over the whole sequence.
     comp_prefix: bool = False
+    # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0).
+    # False: ν is read as a z, so a composition must live in the same space as one action.
+    comp_indicator: bool = True
     beta_z: float = 1e-2
     beta_nu: float = 1e-8
     # Weight of the penalty on how much of z can be predicted from the previous frame alone.
