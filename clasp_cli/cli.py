@@ -185,6 +185,8 @@ def train_cmd(
         ("beta_nu", beta_nu),
         ("independence", independence),
         ("independence_warmup", independence_warmup),
+        ("comp_prefix", comp_prefix),
+        ("comp_indicator", comp_indicator),
     ]:
         if value is not None:
             setattr(mcfg, name, value)

@@ -95,3 +95,22 @@ def test_installed_entry_point_runs_from_any_directory(tmp_path: Path) -> None:
         pytest.skip("the clasp console script is not installed")
     res = subprocess.run([exe, "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "eval-angle" in res.stdout
+
+
+def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
+    data = tmp_path / "d15"
+    assert run("gen-data", "--out", str(data), "--train", "3", "--test", "2", "--seq-len", "15", "--workers", "1",
+               "--size", "64", "--supersample", "1", "--json", str(tmp_path / "g.json")).exit_code == 0
+    out = tmp_path / "run"
+    res = run("train", "--data", str(data), "--out", str(out), "--steps", "1", "--batch-size", "2", "--beta-z", "0.5",
+              "--beta-nu", "0.25", "--independence", "3", "--independence-warmup", "7", "--comp-prefix",
+              "--no-comp-indicator", "--model", "baseline", "--lr", "0.001", "--eval-every", "100")
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "last" / "config.json").read_text())
+    m, t = doc["model"], doc["train"]
+    assert (m["beta_z"], m["beta_nu"], m["independence"], m["independence_warmup"]) == (0.5, 0.25, 3.0, 7)
+    assert m["comp_prefix"] is True and m["comp_indicator"] is False and m["composable"] is False
+    assert (t["steps"], t["batch_size"], t["lr"]) == (1, 2, 0.001)
+    one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
+    one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r2"), "--model", "svg"), "unknown model")
+    one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"), "must be > 0")

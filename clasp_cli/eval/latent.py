@@ -26,7 +26,7 @@ def frame_pairs(split: Split, n: int, seed: int = 0) -> tuple[np.ndarray, np.nda
 
 def to_tensor(frames: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
     """uint8 (..., S, S, 3) → float (..., 3, S, S) in [0, 1]."""
-    t = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
+    t = torch.from_numpy(np.require(frames, requirements=["C", "W"])).to(device)  # memmaps are read-only
     return t.movedim(-1, -3).float().div_(255.0)
 
 
