@@ -176,8 +176,6 @@ def train_cmd(
         raise ClaspError(f"unknown model {model!r}: choose clasp or baseline")
     if preset not in PRESETS:
         raise ClaspError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
-    if device not in ("auto", "cpu", "cuda"):
-        raise ClaspError(f"unknown device {device!r}: choose auto, cpu or cuda")
     mcfg, tcfg = get_preset(preset)
     mcfg.composable = model == "clasp"
     for name, value in [

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 
 from clasp_cli.checkpoints import resolve_checkpoint
 from clasp_cli.data.dataset import ReacherDataset
+from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.angle import detect_angles
 from clasp_cli.eval.latent import latent_report
@@ -18,16 +18,6 @@ from clasp_cli.media import read_frames, write_video
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.transplant import transplant, transplant_eval
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name not in ("cpu", "cuda"):
-        raise ClaspError(f"unknown device {name!r}: choose auto, cpu or cuda")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ClaspError("--device cuda asked for, but no CUDA device is available")
-    return torch.device(name)
 
 
 def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.ndarray:
@@ -42,7 +32,7 @@ def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.n
 def load(checkpoint: str | Path | None, device: str) -> tuple[CLASP, dict, Path]:
     """A model from a checkpoint path or packaged name."""
     path = resolve_checkpoint(checkpoint)
-    model, doc = load_model(path, _device(device))
+    model, doc = load_model(path, resolve_device(device))
     return model, doc, path
 
 

@@ -20,6 +20,7 @@ import torch
 import torch.distributed as dist
 
 from clasp_cli.data.dataset import ReacherDataset, Split
+from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.media import write_video
@@ -52,14 +53,6 @@ def _dist_info() -> tuple[int, int]:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     return rank, world
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ClaspError("--device cuda asked for, but no CUDA device is available")
-    return torch.device(name)
 
 
 def _rng_state() -> dict:
@@ -97,7 +90,7 @@ def train(
     rank, world = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device == "cuda" else "gloo")
-    dev = _device(device)
+    dev = resolve_device(device)
     if train_cfg.threads:
         torch.set_num_threads(train_cfg.threads)
     ds = ReacherDataset(data)

@@ -99,12 +99,56 @@ def test_installed_entry_point_runs_from_any_directory(tmp_path: Path) -> None:
 
 def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     data = tmp_path / "d15"
-    assert run("gen-data", "--out", str(data), "--train", "3", "--test", "2", "--seq-len", "15", "--workers", "1",
-               "--size", "64", "--supersample", "1", "--json", str(tmp_path / "g.json")).exit_code == 0
+    assert (
+        run(
+            "gen-data",
+            "--out",
+            str(data),
+            "--train",
+            "3",
+            "--test",
+            "2",
+            "--seq-len",
+            "15",
+            "--workers",
+            "1",
+            "--size",
+            "64",
+            "--supersample",
+            "1",
+            "--json",
+            str(tmp_path / "g.json"),
+        ).exit_code
+        == 0
+    )
     out = tmp_path / "run"
-    res = run("train", "--data", str(data), "--out", str(out), "--steps", "1", "--batch-size", "2", "--beta-z", "0.5",
-              "--beta-nu", "0.25", "--independence", "3", "--independence-warmup", "7", "--comp-prefix",
-              "--no-comp-indicator", "--model", "baseline", "--lr", "0.001", "--eval-every", "100")
+    res = run(
+        "train",
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--beta-z",
+        "0.5",
+        "--beta-nu",
+        "0.25",
+        "--independence",
+        "3",
+        "--independence-warmup",
+        "7",
+        "--comp-prefix",
+        "--no-comp-indicator",
+        "--model",
+        "baseline",
+        "--lr",
+        "0.001",
+        "--eval-every",
+        "100",
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "last" / "config.json").read_text())
     m, t = doc["model"], doc["train"]
