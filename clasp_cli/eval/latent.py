@@ -47,12 +47,18 @@ def r2(pred: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(1.0 - ss_res / np.maximum(ss_tot, 1e-12)))
 
 
+FOLDS = [(slice(0, None, 2), slice(1, None, 2)), (slice(1, None, 2), slice(0, None, 2))]  # interleaved
+
+
 def knn_r2(x: np.ndarray, y: np.ndarray, k: int = 10) -> float:
-    """Two-fold k-nearest-neighbour regression R² of y from x (standardised)."""
-    x = (x - x.mean(0)) / (x.std(0) + 1e-8)
-    half = len(x) // 2
+    """Two-fold k-nearest-neighbour regression R² of y from x.
+
+    Distances are in x's own units, not standardised: a dimension counts by its spread, as in the
+    PCA, and a nearly constant, unused latent dimension cannot drown the ones in use.
+    """
+    x = x.reshape(len(x), -1)
     preds, trues = [], []
-    for tr, te in [(slice(0, half), slice(half, None)), (slice(half, None), slice(0, half))]:
+    for tr, te in FOLDS:
         d = ((x[te, None, :] - x[None, tr, :]) ** 2).sum(-1)
         nn_idx = np.argpartition(d, k, axis=1)[:, :k]
         preds.append(y[tr][nn_idx].mean(1))
@@ -62,23 +68,20 @@ def knn_r2(x: np.ndarray, y: np.ndarray, k: int = 10) -> float:
 
 def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
     """Two-fold least-squares R² of y from x."""
-    half = len(x) // 2
     xa = np.concatenate([x, np.ones((len(x), 1))], 1)
     preds, trues = [], []
-    for tr, te in [(slice(0, half), slice(half, None)), (slice(half, None), slice(0, half))]:
+    for tr, te in FOLDS:
         w, *_ = np.linalg.lstsq(xa[tr], y[tr], rcond=None)
         preds.append(xa[te] @ w)
         trues.append(y[te])
     return r2(np.concatenate(preds), np.concatenate(trues))
 
 
-def latent_report(model: CLASP, split: Split, n: int = 1000, seed: int = 0) -> tuple[dict, np.ndarray, np.ndarray]:
-    """PCA of the posterior means of n test pairs, and what they predict (u, the pose).
+def probe_report(mu: np.ndarray, u: np.ndarray, prev_angle: np.ndarray) -> tuple[dict, np.ndarray]:
+    """PCA and probes of latents mu (n, d) against the true action u and previous angle (deg).
 
-    Returns the report, the first two principal components (n, 2) and the true actions (n,).
+    Returns the report and the first two principal components (n, 2).
     """
-    frames, u, prev_angle = frame_pairs(split, n, seed)
-    mu = posterior_means(model, frames)
     centred = mu - mu.mean(0)
     _, s, vt = np.linalg.svd(centred, full_matrices=False)
     var = s**2 / max(np.sum(s**2), 1e-12)
@@ -87,13 +90,29 @@ def latent_report(model: CLASP, split: Split, n: int = 1000, seed: int = 0) -> t
     pearson = float(np.corrcoef(pc1, u)[0, 1]) if pc1.std() > 0 else 0.0
     rad = np.radians(prev_angle)
     pose = np.stack([np.cos(rad), np.sin(rad)], 1)
+    # The other direction, weighted by variance as the PCA is: how much of z the action alone
+    # explains. Probes of the pose *from* z miss codes that wind around the circle several times
+    # (a sinusoid of the pose with k periods); z predicted from u catches any pose dependence.
+    z_var = mu.var(0)
+    z_from_u = float(np.average([knn_r2(u, mu[:, d]) for d in range(mu.shape[1])], weights=z_var + 1e-12))
     report = {
-        "pairs": int(n),
+        "pairs": int(len(mu)),
         "pca_var_ratio": [round(float(v), 4) for v in var[:3]],
         "pc1_pearson_u": round(abs(pearson), 4),
         "knn_r2_u": round(knn_r2(mu, u), 4),
         "knn_r2_pose": round(knn_r2(mu, pose), 4),
         "linear_r2_u": round(linear_r2(mu, u), 4),
         "linear_r2_pose": round(linear_r2(mu, pose), 4),
+        "knn_r2_z_from_u": round(z_from_u, 4),
     }
+    return report, pcs
+
+
+def latent_report(model: CLASP, split: Split, n: int = 1000, seed: int = 0) -> tuple[dict, np.ndarray, np.ndarray]:
+    """PCA of the posterior means of n test pairs, and what they predict (u, the pose).
+
+    Returns the report, the first two principal components (n, 2) and the true actions (n,).
+    """
+    frames, u, prev_angle = frame_pairs(split, n, seed)
+    report, pcs = probe_report(posterior_means(model, frames), u, prev_angle)
     return report, pcs, u
