@@ -24,7 +24,7 @@ from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.media import write_video
-from clasp_cli.model.checkpoint import load_trainer_state, save_checkpoint
+from clasp_cli.model.checkpoint import load_trainer_state, load_weights, save_checkpoint
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
 from clasp_cli.progress import progress_bar
@@ -66,6 +66,15 @@ def _rng_state() -> dict:
 def _set_rng_state(st: dict) -> None:
     torch.set_rng_state(torch.tensor(st["torch"], dtype=torch.uint8))
     random.setstate((3, tuple(st["python"]), st["python_pos"]))
+
+
+def _gather(obj: dict, world: int) -> list[dict]:
+    """The same object from every rank (a list of one without torchrun)."""
+    if world == 1:
+        return [obj]
+    out: list = [None] * world
+    dist.all_gather_object(out, obj)
+    return out
 
 
 def check_data(ds: ReacherDataset, cfg: ModelConfig) -> None:
@@ -113,13 +122,13 @@ def train(
     sampler = BatchSampler(ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world)
     step = 0
     if resume:
-        from safetensors.torch import load_file
-
-        model.load_state_dict(load_file(str(last / "model.safetensors")))
+        load_weights(model, last)
         trainer = load_trainer_state(last, opt)
+        if trainer["world"] != world:
+            raise ClaspError(f"{out} was trained on {trainer['world']} processes; resume it on as many, not {world}")
         step = trainer["step"]
-        sampler.rng.bit_generator.state = trainer["sampler"][rank] if world > 1 else trainer["sampler"][0]
-        _set_rng_state(trainer["rng"])
+        sampler.rng.bit_generator.state = trainer["ranks"][rank]["sampler"]
+        _set_rng_state(trainer["ranks"][rank]["rng"])
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     test = ds.split("test")
     config = {
@@ -170,6 +179,11 @@ def train(
             steps_done += 1
             sps = steps_done / (time.perf_counter() - t_start)
             bar.advance(1, loss=logs["loss"], rec=logs["rec"], kl_z=logs["kl_z"], kl_nu=logs.get("kl_nu", 0.0), sps=sps)
+            if step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps:
+                # Every rank's RNG and sampler state, so that a resumed run continues each shard.
+                ranks = _gather({"rng": _rng_state(), "sampler": sampler.rng.bit_generator.state}, world)
+                if is_main:
+                    save_checkpoint(last, model, config, opt, {"step": step, "world": world, "ranks": ranks})
             if not is_main:
                 continue
             record = None
@@ -178,6 +192,7 @@ def train(
                     "step": step,
                     **{k: round(v, 5) for k, v in logs.items()},
                     "steps_per_s": round(sps, 4),
+                    "data_frac": round(data_s / (time.perf_counter() - t_start), 4),
                     "wall_s": round(time.perf_counter() - t_start, 1),
                 }
             if step % train_cfg.eval_every == 0 or step == train_cfg.steps:
@@ -195,9 +210,7 @@ def train(
                     fh.write(json.dumps(record) + "\n")
             if step % train_cfg.sample_every == 0 or step == train_cfg.steps:
                 write_samples(model, test, out / "samples", step)
-            if step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps:
-                trainer = {"step": step, "rng": _rng_state(), "sampler": [sampler.rng.bit_generator.state]}
-                save_checkpoint(last, model, config, opt, trainer)
+
     if world > 1:
         dist.barrier()
     return {"step": step, **logs}

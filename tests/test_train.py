@@ -101,7 +101,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_torchrun_ddp_two_processes_on_gloo(tiny_plain: Path, tmp_path: Path) -> None:
+def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) -> None:
     script = tmp_path / "ddp.py"
     script.write_text(
         "import sys\n"
@@ -109,30 +109,36 @@ def test_torchrun_ddp_two_processes_on_gloo(tiny_plain: Path, tmp_path: Path) ->
         "from clasp_cli.model.config import ModelConfig, TrainConfig\n"
         "from clasp_cli.train import train\n"
         f"tiny = {TINY!r}\n"
-        "train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=3, batch_size=2,"
-        " log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=3), device='cpu', show_progress=False)\n"
+        "train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=int(sys.argv[3]),"
+        " batch_size=2, log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=1), device='cpu',"
+        " resume=sys.argv[4] == '1', show_progress=False)\n"
     )
     out = tmp_path / "ddp"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torch.distributed.run",
-            "--nproc-per-node",
-            "2",
-            "--master-port",
-            str(_free_port()),
-            str(script),
-            str(tiny_plain),
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert (out / "last" / "model.safetensors").exists()
+    for steps, resume in [("2", "0"), ("3", "1")]:
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "torch.distributed.run",
+                "--nproc-per-node",
+                "2",
+                "--master-port",
+                str(_free_port()),
+                str(script),
+                str(tiny_plain),
+                str(out),
+                steps,
+                resume,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
+        assert res.returncode == 0, res.stderr[-2000:]
+    trainer = json.loads((out / "last" / "trainer.json").read_text())
+    assert trainer["world"] == 2 and len(trainer["ranks"]) == 2
+    assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG
     steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]  # only rank 0 writes

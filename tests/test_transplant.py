@@ -122,3 +122,16 @@ def test_transplant_bad_inputs(tiny_plain: Path, tiny_checkpoint: Path, tmp_path
         "checkpoint not found",
     )
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_corrupt_weights_are_a_clear_error(tiny_plain: Path, tiny_checkpoint: Path, tmp_path: Path) -> None:
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(tiny_checkpoint, broken)
+    (broken / "model.safetensors").write_bytes(b"\x00" * 10)
+    prev = tiny_plain / "preview"
+    one_line_error(
+        run("transplant", prev / "seq_000.mp4", prev / "seq_001", "--checkpoint", broken, "--out", tmp_path / "x.mp4"),
+        "does not match its config",
+    )

@@ -16,6 +16,7 @@ import shutil
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from clasp_cli.errors import ClaspError
@@ -95,14 +96,22 @@ def read_config(path: Path) -> dict:
     return doc
 
 
+def load_weights(model: CLASP, path: Path) -> None:
+    """Load a checkpoint directory's weights into a model built from its config."""
+    try:
+        model.load_state_dict(load_file(str(Path(path) / "model.safetensors")))
+    except (RuntimeError, OSError, SafetensorError) as e:
+        raise ClaspError(f"checkpoint {path} does not match its config ({str(e).splitlines()[0]})") from None
+
+
 def load_model(path: Path, device: str | torch.device = "cpu") -> tuple[CLASP, dict]:
     """Rebuild the model of a checkpoint directory (eval mode) and return it with its config."""
     doc = read_config(path)
     try:
         model = CLASP(ModelConfig.from_dict(doc["model"]))
-        model.load_state_dict(load_file(str(Path(path) / "model.safetensors")))
-    except (ValueError, RuntimeError, KeyError) as e:
-        raise ClaspError(f"checkpoint {path} does not match its config ({str(e).splitlines()[0]})") from None
+    except (ValueError, TypeError, KeyError) as e:
+        raise ClaspError(f"checkpoint {path} has a config this clasp cannot build ({e})") from None
+    load_weights(model, path)
     return model.to(device).eval(), doc
 
 
