@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from clasp_cli.checkpoints import resolve_checkpoint
+from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
