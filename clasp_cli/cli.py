@@ -156,6 +156,9 @@ def train_cmd(
     comp_indicator: Annotated[
         Optional[bool], typer.Option(help="Tell the generator a latent is composed (the paper's bit).")
     ] = None,
+    teacher_posterior: Annotated[
+        Optional[bool], typer.Option(help="Only teacher-forced steps train q(z) (see README).")
+    ] = None,
     independence_warmup: Annotated[
         Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
     ] = None,
@@ -185,6 +188,7 @@ def train_cmd(
         ("independence_warmup", independence_warmup),
         ("comp_prefix", comp_prefix),
         ("comp_indicator", comp_indicator),
+        ("teacher_posterior", teacher_posterior),
     ]:
         if value is not None:
             setattr(mcfg, name, value)

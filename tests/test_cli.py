@@ -142,6 +142,7 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
         "7",
         "--comp-prefix",
         "--no-comp-indicator",
+        "--teacher-posterior",
         "--model",
         "baseline",
         "--lr",
@@ -154,6 +155,7 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     m, t = doc["model"], doc["train"]
     assert (m["beta_z"], m["beta_nu"], m["independence"], m["independence_warmup"]) == (0.5, 0.25, 3.0, 7)
     assert m["comp_prefix"] is True and m["comp_indicator"] is False and m["composable"] is False
+    assert m["teacher_posterior"] is True
     assert (t["steps"], t["batch_size"], t["lr"]) == (1, 2, 0.001)
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r2"), "--model", "svg"), "unknown model")

@@ -35,6 +35,21 @@ def test_prefix_composition_decodes_every_cth_latent_from_frame_0() -> None:
     assert math.isfinite(loss.item()) and "rec_comp" in logs
 
 
+def test_teacher_posterior_keeps_rollout_gradients_out_of_the_posterior() -> None:
+    torch.manual_seed(0)
+    x = frames(2)
+    grads = {}
+    for flag in (False, True):
+        torch.manual_seed(0)
+        m = CLASP(ModelConfig(**TINY, composable=False, teacher_posterior=flag))
+        loss, _ = m.loss(x, n_cond=1)  # one conditioning frame: every step is a rollout step
+        (loss - m.cfg.beta_z * 0).backward()
+        grads[flag] = m.posterior.net[0].weight.grad.abs().sum().item()
+    assert grads[False] > 0
+    # only the KL term reaches q(z) now, which is far smaller than the reconstruction's pull
+    assert grads[True] < grads[False]
+
+
 def test_baseline_is_the_same_class_without_the_composer() -> None:
     clasp, base = CLASP(ModelConfig(**TINY)), CLASP(ModelConfig(**TINY, composable=False))
     assert hasattr(clasp, "composer") and not hasattr(base, "composer")

@@ -102,7 +102,8 @@ class CLASP(nn.Module):
         g, skips = self.encode(frames)
         mu, logvar = self.infer(g)
         z = sample(mu, logvar)
-        g_pred = self.unroll(g[:, :n_cond], z)
+        z_gen = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1) if cfg.teacher_posterior else z
+        g_pred = self.unroll(g[:, :n_cond], z_gen)
         targets = [frames[:, 1:]]
         preds = [g_pred]
         n_groups = (t - 1) // cfg.comp_len if cfg.composable else 0

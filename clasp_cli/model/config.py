@@ -32,6 +32,10 @@ class ModelConfig:
     # An action is independent of the state it is applied in; the next pose is not.
     independence: float = 0.0
     independence_warmup: int = 0  # off for this many steps (z must first be used), then ramped up as long
+    # True: the reconstructions of the autoregressive steps (after the conditioning frames) train
+    # the generator but send no gradient into q(z): a pose hint in z that corrects the rollout's
+    # drift then earns nothing, and z is shaped by the teacher-forced steps and composition only.
+    teacher_posterior: bool = False
     skips: bool = False  # decoder skip connections from the first frame (static backgrounds)
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
