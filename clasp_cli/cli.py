@@ -217,7 +217,7 @@ def transplant_cmd(
         Optional[list[str]],
         typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several in --data mode."),
     ] = None,
-    out: Annotated[Optional[Path], typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = None,
+    out: Annotated[Path, typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = Path("transplant.mp4"),
     json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
     side_by_side: Annotated[bool, typer.Option(help="Put the donor next to the result.")] = False,
     data: Annotated[
@@ -239,8 +239,6 @@ def transplant_cmd(
         return
     if donor is None or recipient is None:
         raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
-    if out is None:
-        raise ClaspError("--out is required (e.g. --out transplant.mp4)")
     if checkpoint and len(checkpoint) > 1:
         raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
     emit_json(

@@ -7,7 +7,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
@@ -17,6 +16,7 @@ from clasp_cli.eval.plots import pca_figure
 from clasp_cli.media import read_frames, write_video
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.transplant import transplant, transplant_eval
 
 

@@ -116,7 +116,6 @@ def test_transplant_bad_inputs(tiny_plain: Path, tiny_checkpoint: Path, tmp_path
         run("transplant", prev / "seq_000.mp4", frame, "--checkpoint", empty, "--out", tmp_path / "x.mp4"),
         "not a clasp video model",
     )
-    one_line_error(run("transplant", prev / "seq_000.mp4", frame, "--checkpoint", tiny_checkpoint), "--out is required")
     one_line_error(
         run("transplant", prev / "seq_000.mp4", frame, "--checkpoint", tmp_path / "nope", "--out", tmp_path / "x.mp4"),
         "checkpoint not found",

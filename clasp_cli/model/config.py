@@ -77,11 +77,21 @@ class TrainConfig:
         return asdict(self)
 
 
+# What made z the action on the reacher (README, "What z carries"): a stronger bottleneck than the
+# paper's β_z (in our units), composition from the sequence start read as a z, and a posterior
+# trained only by teacher-forced steps. The presets differ in sizes only.
+_OBJECTIVE = {"beta_z": 1.0, "comp_prefix": True, "comp_indicator": False, "teacher_posterior": True}
 PRESETS: dict[str, dict] = {
     # Sized for 2 CPU cores (see README for the measured cost per step).
-    "cpu": {"model": {"widths": (16, 32, 64, 128), "lstm_hidden": 256}, "train": {"lr": 2e-4}},
+    "cpu": {
+        "model": {"widths": (16, 32, 64, 128), "lstm_hidden": 256, **_OBJECTIVE},
+        "train": {"lr": 5e-4, "steps": 6000},
+    },
     # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.
-    "paper": {"model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256}, "train": {"lr": 2e-4}},
+    "paper": {
+        "model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256, **_OBJECTIVE},
+        "train": {"lr": 2e-4, "steps": 60000},
+    },
 }
 
 
