@@ -198,7 +198,10 @@ def train_cmd(
                 raise ClaspError(f"--{name.replace('_', '-')} must be > 0, got {value}")
             setattr(tcfg, name, value)
     tcfg.seed, tcfg.threads = seed, threads
-    emit_json(train(data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset), None)
+    lr_override = lr if resume else None
+    emit_json(
+        train(data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr_override), None
+    )
 
 
 _not_built("fit-map", "Ground the latent space: fit u->z and z->u maps on a few labeled sequences")

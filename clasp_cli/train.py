@@ -94,8 +94,13 @@ def train(
     resume: bool = False,
     show_progress: bool = True,
     preset_name: str = "",
+    lr_override: float | None = None,
 ) -> dict:
-    """Train (or resume) a run; returns the last logged metrics."""
+    """Train (or resume) a run; returns the last logged metrics.
+
+    On resume the saved configuration is used, with `train_cfg.steps` as the new target and
+    `lr_override`, if given, as the learning rate from here on.
+    """
     rank, world = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device == "cuda" else "gloo")
@@ -113,8 +118,10 @@ def train(
     if resume:
         doc = json.loads((last / "config.json").read_text())
         model_cfg = ModelConfig.from_dict(doc["model"])
-        steps = train_cfg.steps
-        train_cfg = TrainConfig(**{**doc["train"], "steps": steps})
+        # A resumed run keeps its configuration; only the step target and, when asked for, the
+        # learning rate (to anneal a run in stages) may change.
+        changed = {"steps": train_cfg.steps, **({"lr": lr_override} if lr_override else {})}
+        train_cfg = TrainConfig(**{**doc["train"], **changed})
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
     model = CLASP(model_cfg).to(dev)
@@ -124,6 +131,8 @@ def train(
     if resume:
         load_weights(model, last)
         trainer = load_trainer_state(last, opt)
+        for group in opt.param_groups:
+            group["lr"] = train_cfg.lr
         if trainer["world"] != world:
             raise ClaspError(f"{out} was trained on {trainer['world']} processes; resume it on as many, not {world}")
         step = trainer["step"]

@@ -54,7 +54,16 @@ def test_training_writes_a_loadable_checkpoint_and_metrics(tiny_plain: Path, tmp
         train(tiny_plain, out, ModelConfig(**TINY), tcfg(), device="cpu", show_progress=False)
 
 
-def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path) -> None:
+@pytest.fixture
+def one_thread():
+    """Bit-exact comparisons need one intra-op thread (parallel reductions may reorder sums)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path, one_thread: None) -> None:
     straight, split = tmp_path / "straight", tmp_path / "split"
     train(tiny_plain, straight, ModelConfig(**TINY), tcfg(steps=4), device="cpu", show_progress=False)
     train(tiny_plain, split, ModelConfig(**TINY), tcfg(steps=2), device="cpu", show_progress=False)
@@ -65,6 +74,25 @@ def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path) -> None
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
     steps = [json.loads(x)["step"] for x in (split / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3, 4]
+
+
+def test_resume_may_lower_the_learning_rate(tiny_plain: Path, tmp_path: Path) -> None:
+    run = tmp_path / "anneal"
+    train(tiny_plain, run, ModelConfig(**TINY), tcfg(steps=2), device="cpu", show_progress=False)
+    train(
+        tiny_plain,
+        run,
+        ModelConfig(**TINY),
+        tcfg(steps=3),
+        device="cpu",
+        resume=True,
+        show_progress=False,
+        lr_override=1e-5,
+    )
+    doc = json.loads((run / "last" / "config.json").read_text())
+    trainer = json.loads((run / "last" / "trainer.json").read_text())
+    assert doc["train"]["lr"] == 1e-5 and trainer["step"] == 3
+    assert trainer["optimizer"]["param_groups"][0]["lr"] == 1e-5
 
 
 def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
