@@ -1,0 +1,41 @@
+"""The shipped checkpoints: they load from a fresh install and transplant the example motion."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from clasp_cli.cli import app
+from clasp_cli.eval.angle import angle_diff
+from clasp_cli.model.checkpoint import load_model
+from clasp_cli.packaged import resolve_checkpoint
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline"])
+def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
+    path = resolve_checkpoint(name)
+    model, doc = load_model(path)
+    assert model.cfg.composable == (name == "reacher-clasp")
+    metrics = json.loads((path / "metrics.json").read_text())
+    assert metrics["commands"]["train"].startswith("clasp train")
+    assert (path / "model.safetensors").stat().st_size < 20 * 2**20
+
+
+def test_default_transplant_follows_the_donor(tmp_path: Path) -> None:
+    labels = json.loads((EXAMPLES / "labels.json").read_text())["items"]
+    out = tmp_path / "t.mp4"
+    res = runner.invoke(
+        app, ["transplant", str(EXAMPLES / "donor.mp4"), str(EXAMPLES / "recipient.png"), "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["checkpoint"].endswith("reacher-clasp") and doc["frames"] == 11
+    target = labels["recipient.png"]["angles"][0] + np.cumsum(labels["donor.mp4"]["actions"])
+    got = np.array(doc["angles"][1:], dtype=float)
+    err = np.abs(angle_diff(got, target))
+    assert np.nanmean(err[:5]) < 5.0, err
