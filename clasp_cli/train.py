@@ -68,6 +68,11 @@ def _set_rng_state(st: dict) -> None:
     random.setstate((3, tuple(st["python"]), st["python_pos"]))
 
 
+def lr_at(cfg: TrainConfig, step: int) -> float:
+    """The learning rate of a step: constant, then dropped once (an anneal that CPU budgets afford)."""
+    return cfg.lr * (cfg.lr_drop_factor if cfg.lr_drop_step and step >= cfg.lr_drop_step else 1.0)
+
+
 def _gather(obj: dict, world: int) -> list[dict]:
     """The same object from every rank (a list of one without torchrun)."""
     if world == 1:
@@ -131,8 +136,6 @@ def train(
     if resume:
         load_weights(model, last)
         trainer = load_trainer_state(last, opt)
-        for group in opt.param_groups:
-            group["lr"] = train_cfg.lr
         if trainer["world"] != world:
             raise ClaspError(f"{out} was trained on {trainer['world']} processes; resume it on as many, not {world}")
         step = trainer["step"]
@@ -180,6 +183,8 @@ def train(
             loss, logs = net(batch, step)  # CLASP.forward is its loss, so DDP's hooks run
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
+            for group in opt.param_groups:
+                group["lr"] = lr_at(train_cfg, step)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)

@@ -95,6 +95,14 @@ def test_resume_may_lower_the_learning_rate(tiny_plain: Path, tmp_path: Path) ->
     assert trainer["optimizer"]["param_groups"][0]["lr"] == 1e-5
 
 
+def test_learning_rate_drops_once() -> None:
+    from clasp_cli.train import lr_at
+
+    cfg = TrainConfig(lr=1e-3, lr_drop_step=10, lr_drop_factor=0.1)
+    assert [lr_at(cfg, s) for s in (0, 9, 10, 99)] == [1e-3, 1e-3, pytest.approx(1e-4), pytest.approx(1e-4)]
+    assert lr_at(TrainConfig(lr=1e-3), 10**6) == 1e-3
+
+
 def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

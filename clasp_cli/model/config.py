@@ -65,6 +65,8 @@ class TrainConfig:
     steps: int = 5000
     batch_size: int = 16
     lr: float = 2e-4
+    lr_drop_step: int = 0  # from this step on the learning rate is lr × lr_drop_factor (0: never)
+    lr_drop_factor: float = 0.2
     seed: int = 0
     log_every: int = 25
     eval_every: int = 500
