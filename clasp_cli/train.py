@@ -12,7 +12,6 @@ import math
 import os
 import random
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -246,8 +245,3 @@ def write_samples(model: CLASP, split: Split, folder: Path, step: int, n: int = 
     grid = torch.cat([torch.cat(list(v), dim=-1) for v in (truth, post, prior)], dim=-2)  # (T, 3, 3S, nS)
     video = (grid.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
     write_video(folder / f"step_{step:06d}.gif", video, fps=4)
-
-
-def config_summary(model_cfg: ModelConfig, train_cfg: TrainConfig) -> dict:
-    """Both configurations as one dict (for logs)."""
-    return {"model": asdict(model_cfg), "train": asdict(train_cfg)}

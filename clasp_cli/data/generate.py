@@ -209,13 +209,12 @@ def generate(
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    frames = total
     return {
         "out": str(out),
         "manifest": manifest,
-        "frames": frames,
+        "frames": total,
         "seconds": round(seconds, 3),
-        "frames_per_second": round(frames / seconds, 1),
+        "frames_per_second": round(total / seconds, 1),
         "workers": workers,
     }
 
