@@ -12,6 +12,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from clasp_cli.data.labels import write_labels
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -56,15 +58,8 @@ def main() -> None:
             "start.png": items["seq_002/frame_00.png"],
             "goal.png": items["seq_002/frame_05.png"],
         }
-        doc = {
-            "format": "clasp-labels",
-            "version": 1,
-            "image_size": 64,
-            "angle_convention": "degrees, counter-clockwise as displayed, 0 = pointing right",
-            "note": "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5]),
-            "items": labels,
-        }
-        (HERE / "labels.json").write_text(json.dumps(doc, indent=1) + "\n")
+        note = "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5])
+        write_labels(HERE / "labels.json", labels, 64, note=note)
 
 
 if __name__ == "__main__":

@@ -18,9 +18,10 @@ from clasp_cli.errors import ClaspError
 FORMAT = "clasp-labels"
 
 
-def write_labels(path: Path, items: dict[str, dict], image_size: int) -> None:
-    """Write a labels JSON for `items` (key: path relative to the labels file)."""
+def write_labels(path: Path, items: dict[str, dict], image_size: int, **extra: str) -> None:
+    """Write a labels JSON for `items` (key: path relative to the labels file); `extra` adds fields."""
     doc = {
+        **extra,
         "format": FORMAT,
         "version": 1,
         "image_size": image_size,
