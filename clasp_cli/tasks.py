@@ -29,18 +29,18 @@ def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.n
     return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
 
 
-def load(checkpoint: str | Path | None, device: str) -> tuple[CLASP, dict, Path]:
+def load(checkpoint: str | Path | None, device: str) -> tuple[CLASP, Path]:
     """A model from a checkpoint path or packaged name."""
     path = resolve_checkpoint(checkpoint)
-    model, doc = load_model(path, resolve_device(device))
-    return model, doc, path
+    model, _ = load_model(path, resolve_device(device))
+    return model, path
 
 
 def transplant_files(
     donor: Path, recipient: Path, checkpoint: str | None, out: Path, side_by_side: bool, device: str
 ) -> dict:
     """Transplant a donor video's motion onto a recipient; write the video, return its JSON."""
-    model, doc, path = load(checkpoint, device)
+    model, path = load(checkpoint, device)
     size = model.cfg.image_size
     notes: list[str] = []
     d = fit_size(read_frames(donor), size, "donor", notes)
@@ -76,7 +76,7 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
         raise ClaspError(f"--sequences must be > 0, got {n}")
     results, panels = {}, []
     for spec in checkpoints:
-        model, doc, path = load(spec, device)
+        model, path = load(spec, device)
         if model.cfg.image_size != ds.image_size:
             raise ClaspError(
                 f"checkpoint {path} is for {model.cfg.image_size}px frames, the dataset has {ds.image_size}px"
