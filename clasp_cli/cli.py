@@ -138,7 +138,12 @@ def train_cmd(
     data: Annotated[Path, typer.Option(help="Dataset folder (from gen-data).")],
     out: Annotated[Path, typer.Option(help="Run folder: checkpoints, metrics.jsonl, sample GIFs.")],
     dataset: Annotated[str, typer.Option(help="Dataset kind (reacher).")] = "reacher",
-    model: Annotated[str, typer.Option(help="clasp | baseline (no composability).")] = "clasp",
+    model: Annotated[
+        str, typer.Option(help="clasp | baseline (no composability) | supervised (Oh et al., action labels).")
+    ] = "clasp",
+    labeled: Annotated[
+        Optional[int], typer.Option(help="supervised: train on the first N labeled sequences only (default all).")
+    ] = None,
     preset: Annotated[
         str, typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU).")
     ] = "cpu",
@@ -175,12 +180,13 @@ def train_cmd(
 
     if dataset != "reacher":
         raise ClaspError(f"unknown dataset {dataset!r} (only reacher so far)")
-    if model not in ("clasp", "baseline"):
-        raise ClaspError(f"unknown model {model!r}: choose clasp or baseline")
+    if model not in ("clasp", "baseline", "supervised"):
+        raise ClaspError(f"unknown model {model!r}: choose clasp, baseline or supervised")
     if preset not in PRESETS:
         raise ClaspError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
     mcfg, tcfg = get_preset(preset)
     mcfg.composable = model == "clasp"
+    mcfg.supervised = model == "supervised"
     for name, value in [
         ("beta_z", beta_z),
         ("beta_nu", beta_nu),
@@ -192,7 +198,15 @@ def train_cmd(
     ]:
         if value is not None:
             setattr(mcfg, name, value)
-    for name, value in [("steps", steps), ("batch_size", batch_size), ("lr", lr), ("eval_every", eval_every)]:
+    if labeled is not None and model != "supervised":
+        raise ClaspError("--labeled applies to --model supervised; CLASP and the baseline train on unlabeled video")
+    for name, value in [
+        ("steps", steps),
+        ("batch_size", batch_size),
+        ("lr", lr),
+        ("eval_every", eval_every),
+        ("labeled", labeled),
+    ]:
         if value is not None:
             if value <= 0:
                 raise ClaspError(f"--{name.replace('_', '-')} must be > 0, got {value}")
@@ -204,7 +218,32 @@ def train_cmd(
     )
 
 
-_not_built("fit-map", "Ground the latent space: fit u->z and z->u maps on a few labeled sequences")
+@app.command("fit-map")
+@guarded
+def fit_map_cmd(
+    data: Annotated[Path, typer.Option(help="Dataset folder (from gen-data) with action labels.")],
+    labeled: Annotated[int, typer.Option(help="Fit on the first N labeled training sequences.")] = 100,
+    checkpoint: Annotated[
+        Optional[str], typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp).")
+    ] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(help="Write model + map to this new folder (default: into --checkpoint).")
+    ] = None,
+    heldout: Annotated[int, typer.Option(help="Test sequences on which the held-out errors are measured.")] = 200,
+    steps: Annotated[int, typer.Option(help="Optimisation steps of the maps.")] = 3000,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+) -> None:
+    """Ground the latent space: fit MLP_lat (u -> z) and MLP_act (z -> u) on a few labeled sequences."""
+    from clasp_cli import tasks
+    from clasp_cli.model.maps import MapFit
+
+    if steps <= 0:
+        raise ClaspError(f"--steps must be > 0, got {steps}")
+    emit_json(
+        tasks.fit_map_files(checkpoint, data, labeled, out, heldout, MapFit(steps=steps, seed=seed), device), json_out
+    )
 
 
 @app.command("transplant")
@@ -250,7 +289,51 @@ def transplant_cmd(
     )
 
 
-_not_built("predict", "Predict the video that an action sequence produces")
+@app.command("predict")
+@guarded
+def predict_cmd(
+    start: Annotated[
+        Optional[Path], typer.Argument(help="Start image, or a video whose frames condition the model.")
+    ] = None,
+    actions: Annotated[
+        Optional[str], typer.Option(help="Actions in degrees: '12,30,5', or a .json / .csv file.")
+    ] = None,
+    checkpoint: Annotated[
+        Optional[list[str]],
+        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several in --data mode."),
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = Path("pred.mp4"),
+    side_by_side: Annotated[
+        Optional[Path], typer.Option(help="Ground-truth video to show beside the prediction (start frame first).")
+    ] = None,
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    data: Annotated[
+        Optional[Path], typer.Option(help="Evaluation mode: the paper's Table 1 on this dataset's test split.")
+    ] = None,
+    sequences: Annotated[int, typer.Option(help="Evaluation mode: test sequences.")] = 500,
+    cond: Annotated[int, typer.Option(help="Evaluation mode: conditioning frames (1: from a single image).")] = 5,
+    horizon: Annotated[int, typer.Option(help="Evaluation mode: predicted frames.")] = 10,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+) -> None:
+    """Predict the video an action sequence produces (or, with --data, measure Table 1)."""
+    from clasp_cli import tasks
+
+    if data is not None:
+        if start is not None or actions is not None:
+            raise ClaspError("--data evaluates on a dataset: give no START or --actions")
+        result = tasks.evaluate_predict(data, checkpoint, sequences, cond, horizon, device)
+        emit_json(result, json_out)
+        typer.echo(result["markdown"], err=json_out is None)
+        return
+    if start is None or actions is None:
+        raise ClaspError("give START and --actions (or --data DIR for the evaluation mode)")
+    if checkpoint and len(checkpoint) > 1:
+        raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
+    emit_json(
+        tasks.predict_files(start, actions, checkpoint[0] if checkpoint else None, out, side_by_side, device), json_out
+    )
+
+
 _not_built("servo", "Plan to a goal image with CEM in the learned action space")
 
 

@@ -2,21 +2,29 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import time
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
+from clasp_cli.data.actions import check_range, parse_actions
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import detect_angles
-from clasp_cli.eval.latent import latent_report
+from clasp_cli.eval.angle import angle_diff, detect_angles
+from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.eval.plots import pca_figure
 from clasp_cli.media import read_frames, write_video
-from clasp_cli.model.checkpoint import load_model
+from clasp_cli.model.checkpoint import load_model, read_config
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.maps import ActionMaps, MapFit, fit_maps, load_maps, map_errors, save_maps
 from clasp_cli.packaged import resolve_checkpoint
+from clasp_cli.predict import PredictionTask, predict
 from clasp_cli.transplant import transplant, transplant_eval
 
 
@@ -27,6 +35,11 @@ def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.n
         return frames
     notes.append(f"{what} resized from {w}x{h} to {size}x{size}")
     return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
+
+
+def checkpoint_name(path: Path) -> str:
+    """A checkpoint's name in tables: its folder, or the run folder of a run's last/."""
+    return path.parent.name if path.name == "last" else path.name
 
 
 def load(checkpoint: str | Path | None, device: str) -> tuple[CLASP, Path]:
@@ -83,7 +96,7 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
             )
         rep, pcs, u = latent_report(model, test, n=1000)
         tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1))
-        name = path.parent.name if path.name == "last" else path.name  # a run folder's last/
+        name = checkpoint_name(path)
         results[name] = {"checkpoint": str(path), "composable": model.cfg.composable, "latent": rep, "transplant": tr}
         panels.append((f"{name}: PC1 {rep['pca_var_ratio'][0]:.0%} var, |r| with u {rep['pc1_pearson_u']:.2f}", pcs, u))
     if plot is not None:
@@ -96,3 +109,206 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
         "models": results,
         **({"plot": str(plot)} if plot else {}),
     }
+
+
+def _dataset_for(data: Path, model: CLASP, path: Path) -> ReacherDataset:
+    ds = ReacherDataset(data)
+    if model.cfg.image_size != ds.image_size:
+        raise ClaspError(f"checkpoint {path} is for {model.cfg.image_size}px frames, the dataset has {ds.image_size}px")
+    return ds
+
+
+def _sequence_latents(model: CLASP, frames: np.ndarray, batch: int = 50) -> np.ndarray:
+    """Posterior means of every consecutive pair of (N, T, S, S, 3) sequences: (N, T-1, z_dim)."""
+    device = next(model.parameters()).device
+    out = [model.posterior_means(to_tensor(frames[i : i + batch], device)) for i in range(0, len(frames), batch)]
+    return torch.cat(out).cpu().numpy()
+
+
+def fit_map_files(
+    checkpoint: str | None, data: Path, labeled: int, out: Path | None, heldout: int, fit: MapFit, device: str
+) -> dict:
+    """Fit MLP_lat and MLP_act on `labeled` training sequences of a frozen model; save them."""
+    model, path = load(checkpoint, device)
+    if model.cfg.supervised:
+        raise ClaspError(f"checkpoint {path} is the supervised model: it takes actions directly and needs no map")
+    ds = _dataset_for(data, model, path)
+    train, test = ds.split("train"), ds.split("test")
+    if not 1 <= labeled <= len(train):
+        raise ClaspError(f"--labeled must be between 1 and the {len(train)} training sequences, got {labeled}")
+    heldout = min(heldout, len(test))
+    if heldout < 1:
+        raise ClaspError("the dataset's test split is empty: the held-out error needs test sequences")
+    target = Path(out) if out is not None else path
+    if out is not None and target.exists():
+        raise ClaspError(f"--out {target} already exists; remove it, or leave --out out to fit in place")
+    t0 = time.perf_counter()
+    # The video model is frozen: latents are computed once, without gradients, and only the maps train.
+    z = _sequence_latents(model, np.asarray(train.frames[:labeled]))
+    u = np.asarray(train.actions[:labeled])
+    maps = fit_maps(z.reshape(-1, z.shape[-1]), u.reshape(-1), fit)
+    z_te = _sequence_latents(model, np.asarray(test.frames[:heldout]))
+    errors = map_errors(maps, z_te.reshape(-1, z_te.shape[-1]), np.asarray(test.actions[:heldout]).reshape(-1))
+    info = {
+        "labeled": labeled,
+        "data": {"root": str(ds.root.resolve()), "variant": ds.variant, "sha256": ds.manifest["checksums"]["sha256"]},
+        "action_range_deg": ds.manifest["action_range_deg"],
+        "fit": asdict(fit),
+        "train_errors": map_errors(maps, z.reshape(-1, z.shape[-1]), u.reshape(-1)),
+        "heldout": {"sequences": heldout, **errors},
+    }
+    if out is not None:
+        copy_checkpoint(path, target)
+    save_maps(target, maps, info)
+    return {"checkpoint": str(path), "out": str(target), **info, "seconds": round(time.perf_counter() - t0, 2)}
+
+
+def copy_checkpoint(src: Path, dst: Path) -> None:
+    """Copy a checkpoint's model files (not a run's optimizer state or an old map) to a new folder."""
+    skip = {"optimizer.safetensors", "trainer.json", "map.json", "map.safetensors"}
+    tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in Path(src).iterdir():
+        if f.is_file() and f.name not in skip:
+            shutil.copy(f, tmp / f.name)
+    os.replace(tmp, dst)
+
+
+def load_predictor(checkpoint: str | Path | None, device: str) -> tuple[CLASP, ActionMaps | None, Path, dict]:
+    """A model, its action map (None for the supervised model), its path and the trained action range."""
+    model, path = load(checkpoint, device)
+    if model.cfg.supervised:
+        low, high = read_config(path).get("data", {}).get("action_range_deg", [-np.inf, np.inf])
+        return model, None, path, {"action_range_deg": [low, high], "labeled": None}
+    maps, doc = load_maps(path, resolve_device(device))
+    return model, maps, path, doc
+
+
+def predict_files(
+    start: Path,
+    actions_spec: str,
+    checkpoint: str | None,
+    out: Path,
+    truth: Path | None,
+    device: str,
+) -> dict:
+    """Predict the video of an action sequence from a start image or video; write it, return its JSON."""
+    u = parse_actions(actions_spec)
+    model, maps, path, doc = load_predictor(checkpoint, device)
+    low, high = doc["action_range_deg"]
+    check_range(u, low, high)
+    size = model.cfg.image_size
+    frames = read_frames(start)
+    if frames.shape[1:3] != (size, size):
+        raise ClaspError(
+            f"start {start} is {frames.shape[2]}x{frames.shape[1]}; the model takes {size}x{size} frames "
+            f"(resize it, or use a checkpoint trained at that size)"
+        )
+    notes = []
+    # The supervised model needs the actions between conditioning frames, which a video does not carry.
+    keep = 1 if model.cfg.supervised else model.cfg.n_cond
+    if len(frames) > keep:
+        notes.append(f"conditioned on the last {keep} of the start's {len(frames)} frames")
+        frames = frames[-keep:]
+    truth_frames = None
+    if truth is not None:
+        truth_frames = read_frames(truth)
+        if truth_frames.shape[1:3] != (size, size) or len(truth_frames) < len(u) + 1:
+            raise ClaspError(
+                f"--side-by-side {truth} must hold at least {len(u) + 1} {size}x{size} frames "
+                f"(the start frame, then one per action); it has {len(truth_frames)} of "
+                f"{truth_frames.shape[2]}x{truth_frames.shape[1]}"
+            )
+        truth_frames = truth_frames[: len(u) + 1]
+    pred = predict(model, maps, frames[None], u[None])[0]
+    video = np.concatenate([frames[-1:], pred])  # the starting state, then one frame per action
+    angles = detect_angles(video)
+    rotation = angle_diff(angles[1:], angles[:-1])
+    result = {
+        "checkpoint": str(path),
+        "out": str(out),
+        "frames": int(len(video)),
+        "actions": [round(float(a), 4) for a in u],
+        "angles": _rounded(angles),
+        "rotation_per_step": _rounded(rotation),
+        "rotation_error_per_step": _rounded(np.abs(angle_diff(rotation, u))),
+        "notes": notes,
+    }
+    if truth_frames is not None:
+        true_angles = detect_angles(truth_frames)
+        result["truth_angles"] = _rounded(true_angles)
+        result["angle_error"] = _rounded(np.abs(angle_diff(angles, true_angles)))
+        video = np.concatenate([truth_frames, video], axis=2)
+    write_video(out, video)
+    return result
+
+
+def _rounded(values: np.ndarray) -> list[float | None]:
+    return [None if np.isnan(a) else round(float(a), 3) for a in np.asarray(values, dtype=np.float64)]
+
+
+PREDICT_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-supervised")
+
+
+def evaluate_predict(
+    data: Path, checkpoints: list[str] | None, n: int, n_cond: int, n_future: int, device: str, seed: int = 0
+) -> dict:
+    """Table 1 on a dataset's test split: Start State, Random, then one row per checkpoint."""
+    ds = ReacherDataset(data)
+    task = PredictionTask(ds.split("test"), n, n_cond, n_future)
+    low, high = ds.manifest["action_range_deg"]
+    rows = [
+        {"row": "Start State", **task.start_state()},
+        {"row": "Random", **task.random_actions(low, high, seed)},
+    ]
+    if checkpoints is None:
+        roots = [resolve_checkpoint(c) for c in PREDICT_DEFAULTS if _packaged(c)]
+        if not roots:
+            raise ClaspError("no packaged checkpoints are installed; pass --checkpoint")
+    else:
+        roots = checkpoints
+    for spec in roots:
+        model, maps, path, doc = load_predictor(spec, device)
+        _dataset_for(data, model, path)
+        kind = "supervised" if model.cfg.supervised else "clasp" if model.cfg.composable else "baseline"
+        rows.append(
+            {
+                "row": checkpoint_name(path),
+                "kind": kind,
+                "labeled": doc.get("labeled"),
+                "checkpoint": str(path),
+                **task.model(model, maps),
+            }
+        )
+    return {
+        "data": str(data),
+        "split": "test",
+        "sequences": n,
+        "conditioning_frames": n_cond,
+        "predicted_frames": n_future,
+        "detector": "edges",
+        "rows": rows,
+        "markdown": markdown_table(rows),
+    }
+
+
+def _packaged(name: str) -> bool:
+    try:
+        resolve_checkpoint(name)
+    except ClaspError:
+        return False
+    return True
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """Table 1 as markdown: mean ± std, median and p95 of the absolute angle error (deg)."""
+    lines = ["| Model | labels | error (deg, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
+    for r in rows:
+        name = r["row"] if "kind" not in r else f"{r['row']} ({r['kind']})"
+        labels = "" if r.get("labeled") is None else str(r["labeled"])
+        if "mean" not in r:
+            lines.append(f"| {name} | {labels} | nothing detected | | |")
+            continue
+        lines.append(f"| {name} | {labels} | {r['mean']:.1f} ± {r['std']:.1f} | {r['median']:.1f} | {r['p95']:.1f} |")
+    return "\n".join(lines)

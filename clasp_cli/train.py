@@ -26,26 +26,38 @@ from clasp_cli.media import write_video
 from clasp_cli.model.checkpoint import load_trainer_state, load_weights, save_checkpoint
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.predict import prediction_error
 from clasp_cli.progress import progress_bar
 from clasp_cli.transplant import transplant_eval
 
 
 class BatchSampler:
-    """Random batches of random `length`-frame windows from this rank's shard of a split."""
+    """Random batches of random `length`-frame windows from this rank's shard of a split.
 
-    def __init__(self, split: Split, length: int, batch: int, seed: int, rank: int = 0, world: int = 1) -> None:
+    `limit` > 0 restricts it to the first `limit` sequences (the labeled ones of a supervised run).
+    """
+
+    def __init__(
+        self, split: Split, length: int, batch: int, seed: int, rank: int = 0, world: int = 1, limit: int = 0
+    ) -> None:
         if split.frames.shape[1] < length:
             raise ClaspError(f"sequences have {split.frames.shape[1]} frames; the model trains on {length}")
+        if limit > len(split):
+            raise ClaspError(f"--labeled {limit}: the training split has only {len(split)} sequences")
         self.split, self.length, self.batch = split, length, batch
-        self.indices = np.arange(rank, len(split), world)  # the shard: every world-th sequence
+        self.indices = np.arange(rank, limit or len(split), world)  # the shard: every world-th sequence
         if len(self.indices) < batch:
             raise ClaspError(f"{len(self.indices)} training sequences per process, fewer than a batch of {batch}")
         self.rng = np.random.default_rng([seed, rank])
 
-    def next(self) -> np.ndarray:
+    def next(self) -> tuple[np.ndarray, np.ndarray]:
+        """Frames (B, length, S, S, 3) uint8 and the actions between them (B, length-1)."""
         seqs = np.sort(self.rng.choice(self.indices, self.batch, replace=False))
         start = self.rng.integers(0, self.split.frames.shape[1] - self.length + 1)
-        return np.asarray(self.split.frames[seqs, start : start + self.length])
+        window = slice(start, start + self.length)
+        return np.asarray(self.split.frames[seqs, window]), np.asarray(
+            self.split.actions[seqs, start : start + self.length - 1]
+        )
 
 
 def _dist_info() -> tuple[int, int]:
@@ -126,11 +138,17 @@ def train(
         # learning rate (to anneal a run in stages) may change.
         changed = {"steps": train_cfg.steps, **({"lr": lr_override} if lr_override else {})}
         train_cfg = TrainConfig(**{**doc["train"], **changed})
+    elif model_cfg.supervised:
+        model_cfg.action_scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
     model = CLASP(model_cfg).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
-    sampler = BatchSampler(ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world)
+    if train_cfg.labeled and not model_cfg.supervised:
+        raise ClaspError("--labeled applies to the supervised model; CLASP trains on unlabeled video")
+    sampler = BatchSampler(
+        ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world, train_cfg.labeled
+    )
     step = 0
     if resume:
         load_weights(model, last)
@@ -150,6 +168,7 @@ def train(
             "variant": ds.variant,
             "sha256": ds.manifest["checksums"]["sha256"],
             "image_size": ds.image_size,
+            "action_range_deg": ds.manifest["action_range_deg"],
         },
     }
     is_main = rank == 0
@@ -177,9 +196,11 @@ def train(
         while step < train_cfg.steps:
             model.train()
             t_data = time.perf_counter()
-            batch = to_tensor(sampler.next(), dev)
+            frames, actions = sampler.next()
+            batch, actions = to_tensor(frames, dev), torch.from_numpy(actions).to(dev)
             data_s += time.perf_counter() - t_data
-            loss, logs = net(batch, step)  # CLASP.forward is its loss, so DDP's hooks run
+            # CLASP.forward is its loss, so DDP's hooks run; only the supervised model sees actions.
+            loss, logs = net(batch, step, actions if model_cfg.supervised else None)
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
             for group in opt.param_groups:
@@ -210,14 +231,7 @@ def train(
                 }
             if step % train_cfg.eval_every == 0 or step == train_cfg.steps:
                 model.eval()
-                rep = latent_report(model, test, n=1000)[0]
-                tr = transplant_eval(model, test, n=100)
-                record = {
-                    **(record or {"step": step}),
-                    "latent": rep,
-                    "transplant_mean_err": tr.get("mean"),
-                    "transplant_per_step": tr.get("per_step_mean"),
-                }
+                record = {**(record or {"step": step}), **evaluate(model, test)}
             if record is not None:
                 with open(log_path, "a") as fh:
                     fh.write(json.dumps(record) + "\n")
@@ -229,19 +243,37 @@ def train(
     return {"step": step, **logs}
 
 
+def evaluate(model: CLASP, test: Split) -> dict:
+    """The numbers logged during training: what z carries and transplant error, or for the
+    supervised model its prediction error (it has no latent to probe)."""
+    if model.cfg.supervised:
+        pred = prediction_error(model, None, test, n=100)
+        return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
+    tr = transplant_eval(model, test, n=100)
+    return {
+        "latent": latent_report(model, test, n=1000)[0],
+        "transplant_mean_err": tr.get("mean"),
+        "transplant_per_step": tr.get("per_step_mean"),
+    }
+
+
 @torch.no_grad()
 def write_samples(model: CLASP, split: Split, folder: Path, step: int, n: int = 6) -> None:
-    """GIFs (paper Fig. 8): ground truth | posterior reconstruction | prior samples, per row."""
+    """GIFs (paper Fig. 8): ground truth | posterior reconstruction | prior samples, per row
+    (the supervised model: ground truth | prediction from the true actions)."""
     model.eval()
     cfg = model.cfg
     frames = np.asarray(split.frames[:n, : cfg.seq_len])
     x = to_tensor(frames, next(model.parameters()).device)
-    z_post = model.posterior_means(x)[:, cfg.n_cond - 1 :]
-    post = model.generate(x[:, : cfg.n_cond], z_post)
-    # Its own generator: sampling must not move the training RNG (a resumed run would diverge).
-    noise = torch.randn(z_post.shape, generator=torch.Generator().manual_seed(step)).to(z_post.device)
-    prior = model.generate(x[:, : cfg.n_cond], noise)
+    if cfg.supervised:
+        lat = model.embed_actions(torch.tensor(np.asarray(split.actions[:n, : cfg.seq_len - 1]), device=x.device))
+        rows = [model.generate(x[:, :1], lat)[:, cfg.n_cond - 1 :]]
+    else:
+        z_post = model.posterior_means(x)[:, cfg.n_cond - 1 :]
+        # Its own generator: sampling must not move the training RNG (a resumed run would diverge).
+        noise = torch.randn(z_post.shape, generator=torch.Generator().manual_seed(step)).to(z_post.device)
+        rows = [model.generate(x[:, : cfg.n_cond], z) for z in (z_post, noise)]
     truth = x[:, cfg.n_cond :]
-    grid = torch.cat([torch.cat(list(v), dim=-1) for v in (truth, post, prior)], dim=-2)  # (T, 3, 3S, nS)
+    grid = torch.cat([torch.cat(list(v), dim=-1) for v in (truth, *rows)], dim=-2)  # (T, 3, rows·S, nS)
     video = (grid.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
     write_video(folder / f"step_{step:06d}.gif", video, fps=4)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import torch
 
 from clasp_cli.data.dataset import Split
-from clasp_cli.eval.angle import angle_diff, detect_angles, error_stats
+from clasp_cli.eval.angle import angle_diff, detect_angles, error_stats, per_step_mean
 from clasp_cli.eval.latent import to_tensor
 from clasp_cli.model.clasp import CLASP
 
@@ -46,10 +44,4 @@ def transplant_eval(
     lengths = np.repeat(split.arm_length_px()[recipients], steps)
     detected = detect_angles(out.reshape(-1, *out.shape[2:]), method, lengths).reshape(n, steps)
     target = split.angles[recipients, :1] + np.cumsum(split.actions[donors, :steps], axis=1)
-    err = np.abs(angle_diff(detected, target))
-    stats = error_stats(detected, target)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a step where nothing was detected
-        per_step = np.nanmean(err, axis=0)
-    stats["per_step_mean"] = [None if np.isnan(v) else round(float(v), 3) for v in per_step]
-    return stats
+    return {**error_stats(detected, target), "per_step_mean": per_step_mean(angle_diff(detected, target))}

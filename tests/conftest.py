@@ -1,10 +1,25 @@
 """Shared fixtures: a tiny dataset rendered once per test session."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from clasp_cli.data.generate import GenConfig, generate
+from clasp_cli.model.config import TrainConfig
+
+# A model small enough to train in a test: 64×64 frames, every width tiny.
+TINY = {
+    "widths": (4, 8, 8, 16),
+    "g_dim": 16,
+    "lstm_hidden": 16,
+    "lstm_layers": 1,
+    "infer_hidden": (16,),
+    "n_cond": 2,
+    "n_future": 3,
+    "comp_len": 2,
+}
+TINY_TRAIN = TrainConfig(steps=2, batch_size=2, eval_every=1000, sample_every=1000)
 
 
 @pytest.fixture(scope="session")
@@ -18,26 +33,32 @@ def tiny_plain(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-step CLASP run of a tiny model on the tiny dataset: its last/ checkpoint."""
-    from clasp_cli.model.config import ModelConfig, TrainConfig
+    from clasp_cli.model.config import ModelConfig
     from clasp_cli.train import train
 
     out = tmp_path_factory.mktemp("runs") / "tiny"
-    cfg = ModelConfig(
-        widths=(4, 8, 8, 16),
-        g_dim=16,
-        lstm_hidden=16,
-        lstm_layers=1,
-        infer_hidden=(16,),
-        n_cond=2,
-        n_future=3,
-        comp_len=2,
-    )
-    train(
-        tiny_plain,
-        out,
-        cfg,
-        TrainConfig(steps=2, batch_size=2, eval_every=1000, sample_every=1000),
-        device="cpu",
-        show_progress=False,
-    )
+    train(tiny_plain, out, ModelConfig(**TINY), TINY_TRAIN, device="cpu", show_progress=False)
+    return out / "last"
+
+
+@pytest.fixture(scope="session")
+def tiny_mapped(tiny_checkpoint: Path, tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of tiny_checkpoint with action maps fit on 4 labeled sequences."""
+    from clasp_cli.model.maps import MapFit
+    from clasp_cli.tasks import fit_map_files
+
+    out = tmp_path_factory.mktemp("maps") / "tiny-mapped"
+    fit_map_files(str(tiny_checkpoint), tiny_plain, 4, out, 2, MapFit(steps=50), "cpu")
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_supervised(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2-step supervised (Oh et al.) run on 4 labeled sequences: its last/ checkpoint."""
+    from clasp_cli.model.config import ModelConfig
+    from clasp_cli.train import train
+
+    out = tmp_path_factory.mktemp("runs") / "tiny-sup"
+    cfg = ModelConfig(**TINY, supervised=True)
+    train(tiny_plain, out, cfg, replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
     return out / "last"

@@ -25,7 +25,7 @@ def test_help_lists_the_seven_subcommands() -> None:
         assert name in res.output
 
 
-@pytest.mark.parametrize("name", ["fit-map", "predict", "servo"])
+@pytest.mark.parametrize("name", ["servo"])
 def test_unbuilt_subcommands_say_so_and_exit_2(name: str) -> None:
     res = run(name, "--anything", "x")
     assert res.exit_code == 2

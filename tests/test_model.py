@@ -91,3 +91,21 @@ def test_kl_of_standard_normal_is_zero() -> None:
     mu, logvar = torch.zeros(3, 10), torch.zeros(3, 10)
     assert torch.allclose(kl_std_normal(mu, logvar), torch.zeros(3))
     assert (kl_std_normal(mu + 1, logvar) > 0).all()
+
+
+def test_supervised_model_learns_from_actions_and_needs_them() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, supervised=True))
+    x, u = frames(), torch.rand(2, 4) * 40
+    assert not hasattr(m, "posterior") and not hasattr(m, "composer")
+    with pytest.raises(ValueError, match="action labels"):
+        m.loss(x)
+    loss, logs = m.loss(x, actions=u)
+    loss.backward()
+    assert logs["kl_z"] == 0.0 and all(p.grad is not None for p in m.parameters())
+    m.eval()
+    with pytest.raises(ValueError, match="actions between its conditioning frames"):
+        m.generate(x[:, :2], m.embed_actions(u[:, 1:]))
+    a = m.generate(x[:, :2], m.embed_actions(u[:, 1:]), m.embed_actions(u[:, :1]))
+    b = m.generate(x[:, :2], m.embed_actions(u[:, 1:] + 20), m.embed_actions(u[:, :1]))
+    assert a.shape == (2, 3, 3, 64, 64) and (a - b).abs().max() > 0  # the action changes the prediction

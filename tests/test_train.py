@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import TINY
 from safetensors.torch import load_file
 
 from clasp_cli.errors import ClaspError
@@ -14,10 +15,6 @@ from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
 from clasp_cli.train import train
-
-TINY = dict(
-    widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3, comp_len=2
-)
 
 
 def tcfg(**kw) -> TrainConfig:
@@ -109,8 +106,8 @@ def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     calls = {"n": 0}
     real = CLASP.loss
 
-    def poisoned(self, frames, n_cond=None, step=0):
-        loss, logs = real(self, frames, n_cond, step)
+    def poisoned(self, frames, n_cond=None, step=0, actions=None):
+        loss, logs = real(self, frames, n_cond, step, actions)
         calls["n"] += 1
         if calls["n"] >= 2:
             loss, logs = loss * float("nan"), {**logs, "loss": float("nan")}

@@ -13,6 +13,7 @@ Two methods, one interface:
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -154,3 +155,11 @@ def error_stats(pred: np.ndarray, truth: np.ndarray) -> dict:
             max=float(e.max()),
         )
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in stats.items()}
+
+
+def per_step_mean(err: np.ndarray) -> list[float | None]:
+    """Mean absolute error of each step (column) of (n, steps) errors; None where nothing was detected."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a step where nothing was detected
+        means = np.nanmean(np.abs(err), axis=0)
+    return [None if np.isnan(v) else round(float(v), 3) for v in means]

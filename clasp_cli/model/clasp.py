@@ -1,7 +1,9 @@
 """The CLASP model (paper §3.1–3.2, App. A–B): SVG-FP backbone, β-KL bottleneck, composability.
 
-One class; `composable=False` is the Denton & Fergus baseline. Frames are (B, T, 3, S, S) floats
-in [0, 1]. z_t is the latent of the transition from frame t-1 to frame t (index t-1 in arrays).
+One class; `composable=False` is the Denton & Fergus baseline and `supervised=True` the
+action-conditioned model after Oh et al. 2015 (the paper's upper bound), which replaces z by an
+embedding of the true action. Frames are (B, T, 3, S, S) floats in [0, 1]. z_t is the latent of
+the transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-1) are degrees.
 """
 
 from __future__ import annotations
@@ -12,7 +14,17 @@ import torch
 from torch import nn
 
 from clasp_cli.model.config import ModelConfig
-from clasp_cli.model.networks import Decoder, Encoder, GaussianMLP, LSTMStack, kernel_alignment, kl_std_normal, sample
+from clasp_cli.model.networks import (
+    ActionTransform,
+    Decoder,
+    Encoder,
+    GaussianMLP,
+    LSTMStack,
+    kernel_alignment,
+    kl_std_normal,
+    mlp,
+    sample,
+)
 
 
 class CLASP(nn.Module):
@@ -23,10 +35,14 @@ class CLASP(nn.Module):
         self.cfg = cfg
         self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
         self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips)
-        self.posterior = GaussianMLP(2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim)
+        if cfg.supervised:
+            self.action_embed = mlp([1, 32, cfg.z_dim])
+            self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
+        else:
+            self.posterior = GaussianMLP(2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim)
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
-        if cfg.composable:
+        if cfg.composable and not cfg.supervised:
             self.composer = GaussianMLP(2 * cfg.z_dim, cfg.comp_hidden, cfg.z_dim)
 
     # --- pieces -------------------------------------------------------------------------------
@@ -51,12 +67,17 @@ class CLASP(nn.Module):
         """q(z_t | x_t, x_{t-1}) for every consecutive pair: (mu, logvar), each (B, T-1, z_dim)."""
         return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
 
+    def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
+        """Supervised model: actions (B, N) in degrees → the latents that drive it (B, N, z_dim)."""
+        return self.action_embed((u / self.cfg.action_scale)[..., None])
+
     def unroll(self, g_cond: torch.Tensor, latents: torch.Tensor, indicator: float = 0.0) -> torch.Tensor:
         """The generator: LSTM(LSTM(x_{t-2}, z_{t-1}), z_t).
 
         g_cond (B, K, g_dim) are the encoded conditioning frames, latents (B, N, z_dim) with N >= K-1.
         Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that
-        its own previous output: predictions are never re-encoded. Returns (B, N, g_dim).
+        its own previous output: predictions are never re-encoded. The supervised model's latents
+        are action embeddings, which also transform the LSTM's output. Returns (B, N, g_dim).
         """
         b, k = g_cond.shape[:2]
         state = self.generator.init_state(b, latents.device)
@@ -65,6 +86,8 @@ class CLASP(nn.Module):
         for t in range(latents.shape[1]):
             inp = g_cond[:, t] if t < k else prev
             prev, state = self.generator(torch.cat([inp, latents[:, t], flag], dim=-1), state)
+            if self.cfg.supervised:
+                prev = self.transform(prev, latents[:, t])
             out.append(prev)
         return torch.stack(out, dim=1)
 
@@ -87,18 +110,33 @@ class CLASP(nn.Module):
 
     # --- training -----------------------------------------------------------------------------
 
+    def supervised_loss(
+        self, frames: torch.Tensor, actions: torch.Tensor, n_cond: int
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The supervised model's objective: reconstruction of every frame from the true actions."""
+        g, skips = self.encode(frames)
+        x_hat = self.decode(self.unroll(g[:, :n_cond], self.embed_actions(actions)), skips)
+        rec = 0.5 * (x_hat - frames[:, 1:]).pow(2).flatten(2).sum(-1).mean()
+        logs = {"rec": rec.item(), "kl_z": 0.0, "mse_px": (2 * rec / frames[0, 0].numel()).item(), "loss": rec.item()}
+        return rec, logs
+
     def loss(
-        self, frames: torch.Tensor, n_cond: int | None = None, step: int = 0
+        self, frames: torch.Tensor, n_cond: int | None = None, step: int = 0, actions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """The training objective L_pred + L_comp (+ the independence penalty); returns (loss, logs).
 
         Reconstruction is the N(x̂, I) negative log-likelihood, 0.5·Σ(x − x̂)² over a frame's
         pixels and channels (per-pixel means make the KL win and z collapse; MEASURED.md).
+        The supervised model needs the actions (B, T-1) and has only the reconstruction term.
         """
         cfg = self.cfg
         b, t = frames.shape[:2]
         if n_cond is None:
             n_cond = random.randint(1, cfg.n_cond) if (cfg.random_cond and self.training) else cfg.n_cond
+        if cfg.supervised:
+            if actions is None:
+                raise ValueError("the supervised model trains on action labels")
+            return self.supervised_loss(frames, actions, n_cond)
         g, skips = self.encode(frames)
         mu, logvar = self.infer(g)
         z = sample(mu, logvar)
@@ -151,28 +189,41 @@ class CLASP(nn.Module):
         logs["loss"] = loss.item()
         return loss, logs
 
-    def forward(self, frames: torch.Tensor, step: int = 0) -> tuple[torch.Tensor, dict[str, float]]:
+    def forward(
+        self, frames: torch.Tensor, step: int = 0, actions: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames, step=step)
+        return self.loss(frames, step=step, actions=actions)
 
     # --- inference ----------------------------------------------------------------------------
 
     @torch.no_grad()
     def posterior_means(self, frames: torch.Tensor) -> torch.Tensor:
         """Posterior means of z for every consecutive frame pair: (B, T-1, z_dim)."""
+        if self.cfg.supervised:
+            raise ValueError("the supervised model has no latent posterior")
         g, _ = self.encode(frames)
         return self.infer(g)[0]
 
     @torch.no_grad()
-    def generate(self, cond: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+    def generate(
+        self, cond: torch.Tensor, latents: torch.Tensor, cond_latents: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Roll out from conditioning frames (B, K, 3, S, S) with latents for the future steps.
 
-        Latents of the transitions between conditioning frames come from the posterior means;
-        `latents` (B, N, z_dim) drive the N frames after the last conditioning frame.
-        Returns the N predicted frames (B, N, 3, S, S).
+        Latents of the transitions between conditioning frames are `cond_latents` (B, K-1, z_dim)
+        or, by default, the posterior means; `latents` (B, N, z_dim) drive the N frames after the
+        last conditioning frame. Returns the N predicted frames (B, N, 3, S, S).
         """
         g, skips = self.encode(cond)
         k = cond.shape[1]
-        z_cond = self.infer(g)[0] if k > 1 else latents[:, :0]
+        if cond_latents is not None:
+            z_cond = cond_latents
+        elif k == 1:
+            z_cond = latents[:, :0]
+        elif self.cfg.supervised:
+            raise ValueError("the supervised model needs the actions between its conditioning frames")
+        else:
+            z_cond = self.infer(g)[0]
         g_pred = self.unroll(g, torch.cat([z_cond, latents], dim=1))
         return self.decode(g_pred[:, k - 1 :], skips)

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, fields
 
 @dataclass
 class ModelConfig:
-    """Everything needed to rebuild a CLASP model (or its baseline)."""
+    """Everything needed to rebuild a CLASP model, its baseline, or the supervised model."""
 
     image_size: int = 64
     widths: tuple[int, ...] = (16, 32, 64, 128)  # encoder/decoder channels per resolution
@@ -18,6 +18,12 @@ class ModelConfig:
     infer_hidden: tuple[int, ...] = (256, 128)  # MLP_infer
     comp_hidden: tuple[int, ...] = (32, 32)  # MLP_comp
     composable: bool = True  # False: the Denton & Fergus baseline
+    # True: the supervised model after Oh et al. 2015 — no latent and no inference network: the
+    # generator is driven by the true action, which also multiplies its output (the action
+    # transforms the encoded state). Trained with action labels.
+    supervised: bool = False
+    action_scale: float = 40.0  # supervised: actions are divided by this (the data's largest |u|)
+    factors: int = 256  # supervised: width of the multiplicative action-state interaction
     comp_len: int = 4  # C: latents composed into one trajectory latent
     # False: ν composes each window of C latents and is decoded from the window's first frame
     # (the paper). True: ν composes every latent from the first, and each C-th ν is decoded from
@@ -74,6 +80,7 @@ class TrainConfig:
     checkpoint_every: int = 250
     grad_clip: float = 100.0
     threads: int = 0  # 0: torch's default
+    labeled: int = 0  # supervised: train on the first N training sequences only (0: all)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -87,12 +94,12 @@ PRESETS: dict[str, dict] = {
     # Sized for 2 CPU cores (see README for the measured cost per step).
     "cpu": {
         "model": {"widths": (16, 32, 64, 128), "lstm_hidden": 256, **_OBJECTIVE},
-        "train": {"lr": 5e-4, "steps": 6000},
+        "train": {"lr": 5e-4, "steps": 4700, "lr_drop_step": 3500},
     },
     # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.
     "paper": {
         "model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256, **_OBJECTIVE},
-        "train": {"lr": 2e-4, "steps": 60000},
+        "train": {"lr": 2e-4, "steps": 60000, "lr_drop_step": 45000},
     },
 }
 

@@ -124,6 +124,22 @@ class LSTMStack(nn.Module):
         return self.out(h), new_state
 
 
+class ActionTransform(nn.Module):
+    """Oh et al. 2015's action-conditional transformation: W_dec((W_enc h) ⊙ (W_a a)) + b.
+
+    Their actions are one-hot; a continuous action enters through its embedding `a`.
+    """
+
+    def __init__(self, d_state: int, d_action: int, factors: int) -> None:
+        super().__init__()
+        self.enc = nn.Linear(d_state, factors, bias=False)
+        self.act = nn.Linear(d_action, factors, bias=False)
+        self.dec = nn.Sequential(nn.Linear(factors, d_state), nn.Tanh())
+
+    def forward(self, h: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.dec(self.enc(h) * self.act(a))
+
+
 def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mu, exp(logvar)) || N(0, I)), summed over the last dim."""
     return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)

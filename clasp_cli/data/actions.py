@@ -1,0 +1,76 @@
+"""Action sequences from the command line: inline, a JSON file or a CSV file (degrees, CCW)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from clasp_cli.errors import ClaspError
+
+
+def _numbers(values: list, source: str) -> np.ndarray:
+    out = []
+    for i, v in enumerate(values, start=1):
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise ClaspError(f"action {i} of {source} is not a number: {v!r}") from None
+        if not np.isfinite(x):
+            raise ClaspError(f"action {i} of {source} is {x}")
+        out.append(x)
+    if not out:
+        raise ClaspError(f"{source} holds no actions")
+    return np.asarray(out, dtype=np.float64)
+
+
+def parse_actions(spec: str) -> np.ndarray:
+    """Actions from "12,30,5", a .json file (a list, or {"actions": [...]}) or a .csv file.
+
+    A CSV is read row by row, cell by cell; a first row that is not numeric is a header.
+    """
+    path = Path(spec)
+    if path.suffix.lower() in (".json", ".csv"):
+        if not path.is_file():
+            raise ClaspError(f"actions file not found: {path}")
+        if path.suffix.lower() == ".json":
+            try:
+                doc = json.loads(path.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError) as e:
+                raise ClaspError(f"actions file {path} is not valid JSON ({e})") from None
+            if isinstance(doc, dict):
+                doc = doc.get("actions")
+            if not isinstance(doc, list):
+                raise ClaspError(f'actions file {path} must hold a list of numbers or {{"actions": [...]}}')
+            return _numbers(doc, str(path))
+        with open(path, newline="") as fh:
+            rows = [[c.strip() for c in row if c.strip()] for row in csv.reader(fh)]
+        rows = [r for r in rows if r]
+        if rows and not _is_numeric(rows[0]):
+            rows = rows[1:]
+        return _numbers([c for r in rows for c in r], str(path))
+    cells = [c.strip() for c in spec.replace(";", ",").split(",")]
+    if cells == [""]:
+        raise ClaspError("--actions is empty: give a list like '12,30,5' or a .json/.csv file")
+    return _numbers(cells, "--actions")
+
+
+def _is_numeric(row: list[str]) -> bool:
+    try:
+        [float(c) for c in row]
+    except ValueError:
+        return False
+    return True
+
+
+def check_range(actions: np.ndarray, low: float, high: float) -> None:
+    """Refuse actions outside the range the model was trained on: it has never seen them."""
+    bad = np.flatnonzero((actions < low - 1e-6) | (actions > high + 1e-6))
+    if bad.size:
+        i = int(bad[0])
+        raise ClaspError(
+            f"action {i + 1} ({actions[i]:g}°) is outside the trained range [{low:g}, {high:g}]° "
+            f"({bad.size} of {actions.size} actions are); the model cannot predict it"
+        )

@@ -1,0 +1,138 @@
+"""Grounding the latent space (paper §3.3): MLP_lat (u → z) and MLP_act (z → u).
+
+Both are fit on the posterior means of a few action-labeled sequences with the video model
+frozen, and saved beside it in the checkpoint folder:
+```
+CKPT/map.json           {"kind": "clasp-map", "hidden": [32, 32], "z_dim": 10, "labeled": 100,
+                         "action_range_deg": [0, 40], "heldout": {...}, ...}
+CKPT/map.safetensors    both MLPs' weights and the action normalisation
+```
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from clasp_cli.errors import ClaspError
+from clasp_cli.media import atomic_path
+from clasp_cli.model.networks import mlp
+
+MAP_KIND = "clasp-map"
+
+
+class ActionMaps(nn.Module):
+    """MLP_lat: action (deg) → latent, and MLP_act: latent → action (deg)."""
+
+    def __init__(self, z_dim: int, hidden: tuple[int, ...] = (32, 32)) -> None:
+        super().__init__()
+        self.z_dim, self.hidden = z_dim, tuple(hidden)
+        self.lat = mlp([1, *hidden, z_dim])
+        self.act = mlp([z_dim, *hidden, 1])
+        # Actions are standardised inside the maps (degrees in, degrees out).
+        self.register_buffer("u_mean", torch.zeros(()))
+        self.register_buffer("u_std", torch.ones(()))
+
+    def latent(self, u: torch.Tensor) -> torch.Tensor:
+        """MLP_lat: actions (...,) in degrees → latents (..., z_dim)."""
+        return self.lat(((u - self.u_mean) / self.u_std)[..., None])
+
+    def action(self, z: torch.Tensor) -> torch.Tensor:
+        """MLP_act: latents (..., z_dim) → actions (...,) in degrees."""
+        return self.act(z)[..., 0] * self.u_std + self.u_mean
+
+
+@dataclass
+class MapFit:
+    """How the maps are fit: full-batch-ish Adam on a few thousand (z, u) pairs takes seconds."""
+
+    steps: int = 3000
+    batch: int = 512
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+
+
+def fit_maps(z: np.ndarray, u: np.ndarray, fit: MapFit, hidden: tuple[int, ...] = (32, 32)) -> ActionMaps:
+    """Fit both MLPs to latents z (n, z_dim) and actions u (n,) by mean squared error."""
+    torch.manual_seed(fit.seed)
+    maps = ActionMaps(z.shape[1], hidden)
+    zt = torch.tensor(z, dtype=torch.float32)
+    ut = torch.tensor(u, dtype=torch.float32)
+    maps.u_mean.fill_(float(ut.mean()))
+    maps.u_std.fill_(float(ut.std().clamp_min(1e-6)))
+    # z's scale: the latent loss is measured per unit of z's spread, so no dimension dominates.
+    z_std = zt.std(0).clamp_min(1e-6)
+    opt = torch.optim.Adam(maps.parameters(), lr=fit.lr, weight_decay=fit.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, fit.steps)
+    gen = torch.Generator().manual_seed(fit.seed)
+    un = (ut - maps.u_mean) / maps.u_std
+    for _ in range(fit.steps):
+        idx = torch.randint(0, len(zt), (min(fit.batch, len(zt)),), generator=gen)
+        loss_lat = ((maps.latent(ut[idx]) - zt[idx]) / z_std).pow(2).mean()
+        loss_act = (maps.act(zt[idx])[:, 0] - un[idx]).pow(2).mean()
+        opt.zero_grad(set_to_none=True)
+        (loss_lat + loss_act).backward()
+        opt.step()
+        sched.step()
+    return maps.eval()
+
+
+@torch.no_grad()
+def map_errors(maps: ActionMaps, z: np.ndarray, u: np.ndarray) -> dict:
+    """Held-out errors: MLP_act in degrees, MLP_lat as R² of z and RMSE in z units."""
+    zt = torch.tensor(z, dtype=torch.float32)
+    ut = torch.tensor(u, dtype=torch.float32)
+    err_u = (maps.action(zt) - ut).abs()
+    z_hat = maps.latent(ut)
+    ss_res = (z_hat - zt).pow(2).sum(0)
+    ss_tot = (zt - zt.mean(0)).pow(2).sum(0).clamp_min(1e-12)
+    # Weighted by each dimension's variance: a nearly unused dimension is noise, not signal.
+    r2 = float(1 - ss_res.sum() / ss_tot.sum())
+    return {
+        "pairs": int(len(u)),
+        "act_mean_abs_err_deg": round(float(err_u.mean()), 4),
+        "act_median_abs_err_deg": round(float(err_u.median()), 4),
+        "lat_r2": round(r2, 4),
+        "lat_rmse": round(float((z_hat - zt).pow(2).mean().sqrt()), 4),
+    }
+
+
+def save_maps(folder: Path, maps: ActionMaps, info: dict) -> None:
+    """Write map.safetensors and map.json into a checkpoint folder (each file atomically)."""
+    folder = Path(folder)
+    with atomic_path(folder / "map.safetensors") as tmp:
+        save_file({k: v.detach().cpu().contiguous() for k, v in maps.state_dict().items()}, str(tmp))
+    doc = {"kind": MAP_KIND, "z_dim": maps.z_dim, "hidden": list(maps.hidden), **info}
+    with atomic_path(folder / "map.json") as tmp:
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def has_maps(folder: Path) -> bool:
+    """Whether a checkpoint folder holds fitted maps."""
+    return (Path(folder) / "map.json").is_file() and (Path(folder) / "map.safetensors").is_file()
+
+
+def load_maps(folder: Path, device: torch.device | str = "cpu") -> tuple[ActionMaps, dict]:
+    """The maps of a checkpoint folder and their map.json; a clear error when there are none."""
+    folder = Path(folder)
+    if not has_maps(folder):
+        raise ClaspError(
+            f"checkpoint {folder} has no action map: run `clasp fit-map --checkpoint {folder} --data DIR --labeled 100`"
+        )
+    try:
+        doc = json.loads((folder / "map.json").read_text())
+        maps = ActionMaps(int(doc["z_dim"]), tuple(doc["hidden"]))
+        maps.load_state_dict(load_file(str(folder / "map.safetensors")))
+    except (json.JSONDecodeError, KeyError, TypeError, RuntimeError, OSError, SafetensorError) as e:
+        raise ClaspError(f"checkpoint {folder}: the action map is corrupt ({str(e).splitlines()[0]})") from None
+    if doc.get("kind") != MAP_KIND:
+        raise ClaspError(f"checkpoint {folder}: map.json is not a clasp action map")
+    return maps.to(device).eval(), doc
