@@ -64,16 +64,6 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
-def _not_built(name: str, issue: str) -> None:
-    @app.command(
-        name,
-        help=f"{issue} (not built yet).",
-        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
-    )
-    def _stub(ctx: typer.Context) -> None:
-        fail(f"'clasp {name}' is not built yet")
-
-
 @app.callback()
 def main(
     version: Annotated[
@@ -334,7 +324,71 @@ def predict_cmd(
     )
 
 
-_not_built("servo", "Plan to a goal image with CEM in the learned action space")
+@app.command("servo")
+@guarded
+def servo_cmd(
+    goal: Annotated[Optional[Path], typer.Option(help="Goal image.")] = None,
+    start: Annotated[Optional[Path], typer.Option(help="Start image (its angle is detected).")] = None,
+    start_angle: Annotated[Optional[float], typer.Option(help="Start angle in degrees (default: random).")] = None,
+    checkpoint: Annotated[
+        Optional[list[str]],
+        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several with --episodes."),
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Executed video (.mp4, .gif) or strip (.png).")] = Path("servo.mp4"),
+    plan_out: Annotated[
+        Optional[Path], typer.Option(help="Figure of every replanned trajectory, goal overlaid (paper Fig. 6).")
+    ] = None,
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    episodes: Annotated[
+        Optional[int], typer.Option(help="Evaluation mode: N random episodes, the paper's Table 2.")
+    ] = None,
+    steps: Annotated[int, typer.Option(help="T: control steps.")] = 5,
+    horizon: Annotated[int, typer.Option(help="K: planning horizon.")] = 5,
+    samples: Annotated[int, typer.Option(help="M: CEM samples per iteration.")] = 10,
+    elites: Annotated[int, typer.Option(help="M': samples the Gaussian is refit on.")] = 3,
+    iterations: Annotated[int, typer.Option(help="N: CEM iterations.")] = 4,
+    shrink: Annotated[bool, typer.Option(help="Plan only the steps left until T (see README).")] = True,
+    init: Annotated[str, typer.Option(help="First CEM samples: prior (N(0, I)) | posterior (see README).")] = "prior",
+    cost: Annotated[
+        str, typer.Option(help="Cost features: encoder (the model's own) | pixels | vgg16:WEIGHTS_FILE.")
+    ] = "encoder",
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+) -> None:
+    """Plan to a goal image with CEM in the learned action space and execute it in the reacher."""
+    from clasp_cli import tasks
+    from clasp_cli.servo import CEMConfig
+
+    for name, value in [("steps", steps), ("horizon", horizon), ("samples", samples), ("iterations", iterations)]:
+        if value <= 0:
+            raise ClaspError(f"--{name} must be > 0, got {value}")
+    if not 1 <= elites <= samples:
+        raise ClaspError(f"--elites must be between 1 and --samples ({samples}), got {elites}")
+    if init not in ("prior", "posterior"):
+        raise ClaspError(f"--init must be prior or posterior, got {init!r}")
+    cfg = CEMConfig(
+        steps=steps,
+        horizon=horizon,
+        samples=samples,
+        elites=elites,
+        iterations=iterations,
+        shrink=shrink,
+        init=init,
+        seed=seed,
+    )
+    if episodes is not None:
+        if goal is not None or start is not None:
+            raise ClaspError("--episodes evaluates on random episodes: give no --goal or --start")
+        result = tasks.evaluate_servo(episodes, checkpoint, cfg, cost, device)
+        emit_json(result, json_out)
+        typer.echo(result["markdown"], err=json_out is None)
+        return
+    if goal is None:
+        raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
+    if checkpoint and len(checkpoint) > 1:
+        raise ClaspError("one --checkpoint only, outside the --episodes evaluation mode")
+    ckpt = checkpoint[0] if checkpoint else None
+    emit_json(tasks.servo_files(goal, start, start_angle, ckpt, out, plan_out, cfg, cost, device), json_out)
 
 
 @app.command("eval-angle")

@@ -66,3 +66,11 @@ def progress_bar(
     with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
         task = progress.add_task(description, total=total, **initial)
         yield _Bar(progress, task)
+
+
+def progress_iter(items: list, description: str, unit: str = "episodes") -> Iterator:
+    """Iterate over a list with a progress bar on stderr."""
+    with progress_bar(description, len(items), unit) as bar:
+        for item in items:
+            yield item
+            bar.advance(1)

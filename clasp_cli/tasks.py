@@ -16,15 +16,19 @@ from clasp_cli.data.actions import check_range, parse_actions
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import angle_diff, detect_angles
+from clasp_cli.eval.angle import angle_diff, detect_angle, detect_angles
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.eval.plots import pca_figure
-from clasp_cli.media import read_frames, write_video
+from clasp_cli.features import Features
+from clasp_cli.media import read_frames, write_image, write_video
 from clasp_cli.model.checkpoint import load_model, read_config
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.maps import ActionMaps, MapFit, fit_maps, load_maps, map_errors, save_maps
 from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.predict import PredictionTask, predict
+from clasp_cli.progress import progress_iter
+from clasp_cli.servo import CEMConfig, Planner, angular_distance, episode_setup, plan_figure, servo
+from clasp_cli.sim.reacher import Reacher, wrap_deg
 from clasp_cli.transplant import transplant, transplant_eval
 
 
@@ -271,11 +275,10 @@ def evaluate_predict(
     for spec in roots:
         model, maps, path, doc = load_predictor(spec, device)
         _dataset_for(data, model, path)
-        kind = "supervised" if model.cfg.supervised else "clasp" if model.cfg.composable else "baseline"
         rows.append(
             {
                 "row": checkpoint_name(path),
-                "kind": kind,
+                "kind": _kind(model),
                 "labeled": doc.get("labeled"),
                 "checkpoint": str(path),
                 **task.model(model, maps),
@@ -301,9 +304,9 @@ def _packaged(name: str) -> bool:
     return True
 
 
-def markdown_table(rows: list[dict]) -> str:
-    """Table 1 as markdown: mean ± std, median and p95 of the absolute angle error (deg)."""
-    lines = ["| Model | labels | error (deg, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
+def markdown_table(rows: list[dict], what: str = "error") -> str:
+    """Table 1 or 2 as markdown: mean ± std, median and p95 of an angle error (deg)."""
+    lines = [f"| Model | labels | {what} (deg, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
     for r in rows:
         name = r["row"] if "kind" not in r else f"{r['row']} ({r['kind']})"
         labels = "" if r.get("labeled") is None else str(r["labeled"])
@@ -312,3 +315,144 @@ def markdown_table(rows: list[dict]) -> str:
             continue
         lines.append(f"| {name} | {labels} | {r['mean']:.1f} ± {r['std']:.1f} | {r['median']:.1f} | {r['p95']:.1f} |")
     return "\n".join(lines)
+
+
+def _goal_image(path: Path, size: int) -> np.ndarray:
+    frames = read_frames(path)
+    if frames.shape[1:3] != (size, size):
+        raise ClaspError(f"{path} is {frames.shape[2]}x{frames.shape[1]}; the model takes {size}x{size} frames")
+    return frames[-1]
+
+
+def servo_files(
+    goal: Path,
+    start: Path | None,
+    start_angle: float | None,
+    checkpoint: str | None,
+    out: Path,
+    plan_out: Path | None,
+    cfg: CEMConfig,
+    cost: str,
+    device: str,
+) -> dict:
+    """Servo the simulated reacher to a goal image; write the executed video (and the plan figure)."""
+    if start is not None and start_angle is not None:
+        raise ClaspError("give --start or --start-angle, not both")
+    model, maps, path, doc = load_predictor(checkpoint, device)
+    size = model.cfg.image_size
+    goal_img = _goal_image(goal, size)
+    notes = []
+    goal_angle = float(detect_angle(goal_img))
+    if np.isnan(goal_angle):
+        notes.append(f"no arm detected in {goal}: planning toward it anyway, no distance reported")
+    if start is not None:
+        start_angle = float(detect_angle(_goal_image(start, size)))
+        if np.isnan(start_angle):
+            raise ClaspError(f"no arm detected in the start image {start}: give --start-angle instead")
+    elif start_angle is None:
+        start_angle = float(np.random.default_rng(cfg.seed).uniform(0, 360))
+        notes.append(f"random start angle {start_angle:.1f}° (seed {cfg.seed})")
+    low, high = doc["action_range_deg"]
+    if not np.isnan(goal_angle):
+        needed = float(wrap_deg(goal_angle - start_angle))  # the reacher turns counter-clockwise only
+        if needed > cfg.steps * high:
+            notes.append(
+                f"the goal is {needed:.1f}° counter-clockwise of the start; {cfg.steps} steps of at most "
+                f"{high:g}° reach {cfg.steps * high:g}°: planning toward it"
+            )
+    planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
+    with Reacher(size=size) as env:
+        env.reset(start_angle)
+        run = servo(planner, env, goal_img)
+    figure = plan_figure(run["plans"], run["frames"], goal_img) if plan_out is not None else None
+    write_video(out, run["frames"])
+    if figure is not None:
+        write_image(plan_out, figure)
+    final = run["angles"][-1]
+    return {
+        "checkpoint": str(path),
+        "out": str(out),
+        **({"plan_out": str(plan_out)} if plan_out else {}),
+        "cost": cost,
+        "cem": asdict(cfg),
+        "start_angle": round(start_angle, 3),
+        "goal_angle": None if np.isnan(goal_angle) else round(goal_angle, 3),
+        "actions": [round(p.action, 3) for p in run["plans"]],
+        "angles": [round(a, 3) for a in run["angles"]],
+        "final_angle": round(final, 3),
+        "final_distance": None if np.isnan(goal_angle) else round(angular_distance(final, goal_angle), 3),
+        "ms_per_step": round(float(np.mean([p.ms for p in run["plans"]])), 2),
+        "notes": notes,
+    }
+
+
+SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-supervised")
+
+
+def evaluate_servo(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str) -> dict:
+    """Table 2: final distance to the goal over the same random episodes for every row."""
+    if episodes <= 0:
+        raise ClaspError(f"--episodes must be > 0, got {episodes}")
+    specs = checkpoints or [c for c in SERVO_DEFAULTS if _packaged(c)]
+    if not specs:
+        raise ClaspError("no packaged checkpoints are installed; pass --checkpoint")
+    loaded = [load_predictor(spec, device) for spec in specs]
+    ranges = {tuple(doc["action_range_deg"]) for *_, doc in loaded}
+    if len(ranges) > 1:
+        raise ClaspError(f"the checkpoints were trained on different action ranges: {sorted(ranges)}")
+    low, high = ranges.pop()
+    sizes = {m.cfg.image_size for m, *_ in loaded}
+    if len(sizes) > 1:
+        raise ClaspError(f"the checkpoints take different image sizes: {sorted(sizes)}")
+    rng = np.random.default_rng(cfg.seed)
+    setups = [episode_setup(rng, cfg, (low, high)) for _ in range(episodes)]
+    random_u = rng.uniform(low, high, (episodes, cfg.steps)).sum(1)
+    rows = [
+        {"row": "Start Position", **_distance_stats([angular_distance(s, g) for s, g in setups])},
+        {
+            "row": "Random",
+            **_distance_stats([angular_distance(s + u, g) for (s, g), u in zip(setups, random_u, strict=True)]),
+        },
+    ]
+    with Reacher(size=sizes.pop()) as env:
+        for model, maps, path, doc in loaded:
+            planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
+            dist, ms = [], []
+            for start, goal in progress_iter(setups, checkpoint_name(path)):
+                env.reset(goal)
+                goal_img = env.render()
+                env.reset(start)
+                run = servo(planner, env, goal_img)
+                dist.append(angular_distance(run["angles"][-1], goal))
+                ms += [p.ms for p in run["plans"]]
+            rows.append(
+                {
+                    "row": checkpoint_name(path),
+                    "kind": _kind(model),
+                    "labeled": doc.get("labeled"),
+                    "checkpoint": str(path),
+                    **_distance_stats(dist),
+                    "ms_per_step": round(float(np.mean(ms)), 2),
+                }
+            )
+    return {
+        "episodes": episodes,
+        "protocol": "start ~ U[0, 360); goal = start + T actions ~ U[range]; distance of the true final angle",
+        "cost": cost,
+        "cem": asdict(cfg),
+        "rows": rows,
+        "markdown": markdown_table(rows, "final distance"),
+    }
+
+
+def _distance_stats(d: list[float]) -> dict:
+    a = np.asarray(d)
+    return {
+        "episodes": int(a.size),
+        **{k: round(float(f(a)), 4) for k, f in (("mean", np.mean), ("std", np.std), ("median", np.median))},
+        "p95": round(float(np.percentile(a, 95)), 4),
+    }
+
+
+def _kind(model: CLASP) -> str:
+    return "supervised" if model.cfg.supervised else "clasp" if model.cfg.composable else "baseline"

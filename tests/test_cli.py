@@ -25,13 +25,6 @@ def test_help_lists_the_seven_subcommands() -> None:
         assert name in res.output
 
 
-@pytest.mark.parametrize("name", ["servo"])
-def test_unbuilt_subcommands_say_so_and_exit_2(name: str) -> None:
-    res = run(name, "--anything", "x")
-    assert res.exit_code == 2
-    assert "not built yet" in res.stderr and len(res.stderr.strip().splitlines()) == 1
-
-
 def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "d"
     res = run(

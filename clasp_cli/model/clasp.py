@@ -215,8 +215,20 @@ class CLASP(nn.Module):
         or, by default, the posterior means; `latents` (B, N, z_dim) drive the N frames after the
         last conditioning frame. Returns the N predicted frames (B, N, 3, S, S).
         """
+        return self.decode(*self.rollout(cond, latents, cond_latents))
+
+    @torch.no_grad()
+    def rollout(
+        self, cond: torch.Tensor, latents: torch.Tensor, cond_latents: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        """`generate` without decoding: the predicted encodings (B, N, g_dim) and the skip features
+        to decode them with. A `cond` of batch 1 is shared by all B latent sequences (planning)."""
         g, skips = self.encode(cond)
         k = cond.shape[1]
+        if g.shape[0] == 1 and latents.shape[0] > 1:
+            b = latents.shape[0]
+            g = g.expand(b, -1, -1)
+            skips = [f.expand(b, *f.shape[1:]) for f in skips] if skips is not None else None
         if cond_latents is not None:
             z_cond = cond_latents
         elif k == 1:
@@ -226,4 +238,4 @@ class CLASP(nn.Module):
         else:
             z_cond = self.infer(g)[0]
         g_pred = self.unroll(g, torch.cat([z_cond, latents], dim=1))
-        return self.decode(g_pred[:, k - 1 :], skips)
+        return g_pred[:, k - 1 :], skips

@@ -39,6 +39,9 @@ class ActionMaps(nn.Module):
         # Actions are standardised inside the maps (degrees in, degrees out).
         self.register_buffer("u_mean", torch.zeros(()))
         self.register_buffer("u_std", torch.ones(()))
+        # The labeled latents' mean and spread per dimension: where planning looks for actions.
+        self.register_buffer("z_mean", torch.zeros(z_dim))
+        self.register_buffer("z_std", torch.ones(z_dim))
 
     def latent(self, u: torch.Tensor) -> torch.Tensor:
         """MLP_lat: actions (...,) in degrees → latents (..., z_dim)."""
@@ -70,6 +73,8 @@ def fit_maps(z: np.ndarray, u: np.ndarray, fit: MapFit, hidden: tuple[int, ...] 
     maps.u_std.fill_(float(ut.std().clamp_min(1e-6)))
     # z's scale: the latent loss is measured per unit of z's spread, so no dimension dominates.
     z_std = zt.std(0).clamp_min(1e-6)
+    maps.z_mean.copy_(zt.mean(0))
+    maps.z_std.copy_(z_std)
     opt = torch.optim.Adam(maps.parameters(), lr=fit.lr, weight_decay=fit.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, fit.steps)
     gen = torch.Generator().manual_seed(fit.seed)

@@ -1,0 +1,164 @@
+"""Visual servoing by planning in the learned action space (paper §4.3, App. C, Algorithm 1).
+
+At each of T control steps, the cross-entropy method searches latent sequences of horizon K: M
+samples from N(0, I), a diagonal Gaussian per step refit on the M' cheapest, N iterations; the
+cost is the cosine distance between features of the last predicted frame and of the goal. The
+first latent of the best sequence becomes the executed action u* = MLP_act(z*), the reacher
+moves, and the controller replans from the new observation. The supervised model plans over
+actions directly, from a Gaussian spanning the action range.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from clasp_cli.eval.latent import to_tensor
+from clasp_cli.features import Features, cosine_distance
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.maps import ActionMaps
+from clasp_cli.sim.reacher import Reacher, wrap_deg
+
+
+@dataclass
+class CEMConfig:
+    """Algorithm 1's parameters; the defaults are the paper's (App. C, Table 5)."""
+
+    steps: int = 5  # T: control steps
+    horizon: int = 5  # K: predicted frames per plan
+    samples: int = 10  # M: sequences per CEM iteration
+    elites: int = 3  # M': sequences the Gaussian is refit on
+    iterations: int = 4  # N: CEM iterations
+    shrink: bool = True  # plan only the steps left until T (False: a receding horizon of K)
+    # prior: the first samples come from N(0, I) (the paper); posterior: from the labeled latents'
+    # per-dimension mean and spread, which is where the actions are when the β-KL prior is not met.
+    init: str = "prior"
+    seed: int = 0
+
+
+@dataclass
+class Plan:
+    """One control step's plan: the action to execute and the best predicted trajectory."""
+
+    action: float
+    frames: np.ndarray  # (K, S, S, 3) uint8
+    cost: float
+    ms: float
+
+
+class Planner:
+    """CEM over latent sequences (or action sequences, for the supervised model)."""
+
+    def __init__(
+        self,
+        model: CLASP,
+        maps: ActionMaps | None,
+        features: Features,
+        cfg: CEMConfig,
+        action_range: tuple[float, float],
+    ) -> None:
+        if not 1 <= cfg.elites <= cfg.samples:
+            raise ValueError(f"elites must be between 1 and samples ({cfg.samples}), got {cfg.elites}")
+        self.model, self.maps, self.features, self.cfg = model, maps, features, cfg
+        self.low, self.high = action_range
+        self.device = next(model.parameters()).device
+        self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
+
+    def _noise(self, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.randn(shape, generator=self.gen).to(self.device)
+
+    def _latents(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Samples → (latents for the generator, the planned variable as it is refit)."""
+        if self.model.cfg.supervised:
+            u = x.clamp(self.low, self.high)
+            return self.model.embed_actions(u), u
+        return x, x
+
+    @torch.no_grad()
+    def plan(self, obs: np.ndarray, goal_features: torch.Tensor, horizon: int | None = None) -> Plan:
+        """Plan `horizon` (default K) steps from the observation (S, S, 3) uint8 toward the goal."""
+        t0 = time.perf_counter()
+        cfg, k = self.cfg, horizon or self.cfg.horizon
+        cond = to_tensor(obs, self.device)[None, None]  # shared by all M rollouts
+        if self.model.cfg.supervised:
+            shape = (cfg.samples, k)
+            mu = torch.full(shape[1:], (self.low + self.high) / 2, device=self.device)
+            sigma = torch.full(shape[1:], (self.high - self.low) / 2, device=self.device)
+        elif cfg.init == "posterior":
+            shape = (cfg.samples, k, self.model.cfg.z_dim)
+            mu, sigma = self.maps.z_mean.expand(shape[1:]), self.maps.z_std.expand(shape[1:])
+        else:
+            shape = (cfg.samples, k, self.model.cfg.z_dim)
+            mu, sigma = torch.zeros(shape[1:], device=self.device), torch.ones(shape[1:], device=self.device)
+        for _ in range(cfg.iterations):
+            lat, var = self._latents(mu + sigma * self._noise(shape))
+            # All M rollouts in one batch; only the last frame is decoded, as only it is scored.
+            g, skips = self.model.rollout(cond, lat)
+            last = self.model.decode(g[:, -1:], skips)[:, 0]
+            cost = cosine_distance(self.features(last), goal_features)
+            order = torch.argsort(cost)
+            elite = var[order[: cfg.elites]]
+            mu, sigma = elite.mean(0), elite.std(0, unbiased=False) + 1e-3
+        best = int(order[0])
+        first = var[best, 0]
+        u = float(first) if self.model.cfg.supervised else float(self.maps.action(first))
+        u = float(np.clip(u, self.low, self.high))  # the reacher executes only the trained range
+        ms = (time.perf_counter() - t0) * 1000
+        best_skips = [f[best : best + 1] for f in skips] if skips is not None else None
+        video = self.model.decode(g[best : best + 1], best_skips)[0]
+        video = (video.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
+        return Plan(u, video, float(cost[best]), ms)
+
+
+@torch.no_grad()
+def goal_features(features: Features, goal: np.ndarray, device: torch.device) -> torch.Tensor:
+    """Feature vector (D,) of a goal image (S, S, 3) uint8."""
+    return features(to_tensor(goal, device)[None])[0]
+
+
+def servo(planner: Planner, env: Reacher, goal: np.ndarray) -> dict:
+    """Run T control steps in `env` from its current state toward the goal image.
+
+    Returns the executed frames (T+1, S, S, 3), the plans and per-step actions and angles.
+    """
+    g = goal_features(planner.features, goal, planner.device)
+    cfg = planner.cfg
+    frames, plans, angles = [env.render()], [], [env.angle]
+    for t in range(cfg.steps):
+        # The horizon shrinks to the steps left, so that the plan must arrive by step T (with a
+        # fixed K, each step executes only a fraction of a K-step plan and never arrives).
+        horizon = min(cfg.horizon, cfg.steps - t) if cfg.shrink else cfg.horizon
+        plan = planner.plan(frames[-1], g, horizon)
+        env.step(plan.action)
+        frames.append(env.render())
+        plans.append(plan)
+        angles.append(env.angle)
+    return {"frames": np.stack(frames), "plans": plans, "angles": angles}
+
+
+def angular_distance(a: float, b: float) -> float:
+    """|a − b| on the circle, degrees in [0, 180]."""
+    return float(abs((a - b + 180.0) % 360.0 - 180.0))
+
+
+def episode_setup(rng: np.random.Generator, cfg: CEMConfig, action_range: tuple[float, float]) -> tuple[float, float]:
+    """The paper's protocol: a uniform random start, and a goal T random actions from the range away."""
+    start = float(rng.uniform(0, 360))
+    goal = float(wrap_deg(start + rng.uniform(*action_range, cfg.steps).sum()))
+    return start, goal
+
+
+def plan_figure(plans: list[Plan], observations: np.ndarray, goal: np.ndarray, alpha: float = 0.35) -> np.ndarray:
+    """Fig. 6 left: one row per control step — the observation, then the best predicted
+    trajectory — with the goal superimposed on every image; shorter (shrunk) plans end in white."""
+    width = 1 + max(len(p.frames) for p in plans)
+    rows = []
+    for obs, plan in zip(observations, plans, strict=False):
+        row = np.concatenate([obs[None], plan.frames]).astype(np.float32)
+        row = ((1 - alpha) * row + alpha * goal.astype(np.float32)).clip(0, 255).astype(np.uint8)
+        pad = np.full((width - len(row), *goal.shape), 255, np.uint8)
+        rows.append(np.concatenate(list(np.concatenate([row, pad])), axis=1))
+    return np.concatenate(rows, axis=0)
