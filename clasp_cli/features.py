@@ -9,6 +9,7 @@ predicted frame and of the goal (paper App. C uses VGG16).
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import torch
@@ -47,7 +48,7 @@ def load_vgg16(path: Path) -> nn.Sequential:
             state = load_file(str(path))
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)  # no arbitrary pickles
-    except (OSError, RuntimeError, SafetensorError, ValueError) as e:
+    except (OSError, RuntimeError, SafetensorError, ValueError, pickle.UnpicklingError) as e:
         raise ClaspError(f"cannot read VGG16 weights {path} ({str(e).splitlines()[0]})") from None
     state = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
     net = vgg16_features()

@@ -1,0 +1,168 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from clasp_cli.cli import app
+from clasp_cli.errors import ClaspError
+from clasp_cli.features import Features, cosine_distance, load_vgg16, vgg16_features
+from clasp_cli.media import read_frames, write_image
+from clasp_cli.model.checkpoint import load_model
+from clasp_cli.servo import CEMConfig, angular_distance, episode_setup
+from clasp_cli.sim.reacher import Reacher
+
+runner = CliRunner()
+
+
+def run(*args: object):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def goal_png(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("goal") / "goal.png"
+    with Reacher() as env:
+        env.reset(100.0)
+        write_image(path, env.render())
+    return path
+
+
+def test_servo_executes_t_steps_and_writes_video_plan_and_json(
+    tiny_mapped: Path, goal_png: Path, tmp_path: Path
+) -> None:
+    out, plan = tmp_path / "s.mp4", tmp_path / "plan.png"
+    res = run(
+        "servo",
+        "--goal",
+        goal_png,
+        "--start-angle",
+        40,
+        "--checkpoint",
+        tiny_mapped,
+        "--out",
+        out,
+        "--plan-out",
+        plan,
+        "--steps",
+        3,
+        "--horizon",
+        2,
+        "--json",
+        tmp_path / "s.json",
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "s.json").read_text())
+    assert len(doc["actions"]) == 3 and len(doc["angles"]) == 4 and doc["start_angle"] == 40.0
+    assert all(0.0 <= u <= 40.0 for u in doc["actions"])  # executed actions stay in the trained range
+    assert doc["angles"][-1] == pytest.approx((40 + sum(doc["actions"])) % 360, abs=1e-3)
+    assert doc["goal_angle"] == pytest.approx(100.0, abs=1.0)
+    assert doc["final_distance"] == pytest.approx(angular_distance(doc["final_angle"], doc["goal_angle"]), abs=1e-3)
+    assert read_frames(out).shape == (4, 64, 64, 3)
+    assert read_frames(plan).shape == (1, 3 * 64, 3 * 64, 3)  # one row per step: observation + horizon
+
+
+def test_servo_bad_inputs(tiny_checkpoint: Path, tiny_mapped: Path, goal_png: Path, tmp_path: Path) -> None:
+    blank = tmp_path / "blank.png"
+    write_image(blank, np.full((64, 64, 3), 90, np.uint8))
+    res = run("servo", "--goal", goal_png, "--checkpoint", tiny_checkpoint, "--out", tmp_path / "a.mp4")
+    assert res.exit_code == 2 and "clasp fit-map" in res.stderr
+    res = run(
+        "servo",
+        "--goal",
+        blank,
+        "--start-angle",
+        0,
+        "--checkpoint",
+        tiny_mapped,
+        "--steps",
+        1,
+        "--horizon",
+        1,
+        "--out",
+        tmp_path / "b.mp4",
+        "--json",
+        tmp_path / "b.json",
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "b.json").read_text())
+    assert doc["final_distance"] is None and "no arm detected" in doc["notes"][0]
+    res = run(
+        "servo",
+        "--goal",
+        goal_png,
+        "--start-angle",
+        110,
+        "--checkpoint",
+        tiny_mapped,
+        "--steps",
+        1,
+        "--horizon",
+        1,
+        "--out",
+        tmp_path / "c.mp4",
+        "--json",
+        tmp_path / "c.json",
+    )
+    assert res.exit_code == 0 and "planning toward it" in json.loads((tmp_path / "c.json").read_text())["notes"][0]
+    res = run("servo", "--goal", goal_png, "--start", blank, "--checkpoint", tiny_mapped, "--out", tmp_path / "d.mp4")
+    assert res.exit_code == 2 and "no arm detected in the start image" in res.stderr
+    assert not (tmp_path / "d.mp4").exists()
+    res = run("servo", "--goal", goal_png, "--elites", 11)
+    assert res.exit_code == 2 and "--elites must be between 1 and --samples (10)" in res.stderr
+
+
+def test_servo_evaluation_mode_gives_table_2_rows(tiny_mapped: Path, tiny_supervised: Path, tmp_path: Path) -> None:
+    res = run(
+        "servo",
+        "--episodes",
+        3,
+        "--checkpoint",
+        tiny_mapped,
+        "--checkpoint",
+        tiny_supervised,
+        "--steps",
+        2,
+        "--horizon",
+        2,
+        "--json",
+        tmp_path / "t.json",
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "t.json").read_text())
+    rows = {r["row"]: r for r in doc["rows"]}
+    assert list(rows) == ["Start Position", "Random", "tiny-mapped", "tiny-sup"]
+    assert all(r["episodes"] == 3 and 0 <= r["mean"] <= 180 for r in rows.values())
+    assert rows["tiny-sup"]["ms_per_step"] > 0 and "| Start Position |" in doc["markdown"]
+
+
+def test_episodes_put_the_goal_within_t_steps_of_the_start() -> None:
+    rng = np.random.default_rng(0)
+    cfg = CEMConfig()
+    for _ in range(100):
+        start, goal = episode_setup(rng, cfg, (0.0, 40.0))
+        assert 0 <= (goal - start) % 360 <= cfg.steps * 40.0
+
+
+def test_cost_features_rank_the_goal_itself_first(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    model, _ = load_model(tiny_checkpoint)
+    with Reacher() as env:
+        frames = []
+        for a in (0.0, 10.0, 90.0):
+            env.reset(a)
+            frames.append(env.render())
+    x = torch.from_numpy(np.stack(frames)).movedim(-1, 1).float() / 255
+    for kind in ("pixels", "encoder"):
+        with torch.no_grad():
+            f = Features(kind, model).eval()
+            d = cosine_distance(f(x), f(x[:1])[0])
+        assert d[0].abs() < 1e-5 and (d[1:] > d[0]).all()
+        if kind == "pixels":  # an untrained encoder need not order the others
+            assert d[1] < d[2]
+    torch.save({f"features.{k}": v for k, v in vgg16_features().state_dict().items()}, tmp_path / "vgg.pth")
+    assert isinstance(load_vgg16(tmp_path / "vgg.pth"), torch.nn.Sequential)
+    (tmp_path / "bad.pth").write_bytes(b"nope")
+    with pytest.raises(ClaspError, match="cannot read VGG16 weights"):
+        load_vgg16(tmp_path / "bad.pth")
