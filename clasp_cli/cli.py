@@ -348,7 +348,12 @@ def servo_cmd(
     elites: Annotated[int, typer.Option(help="M': samples the Gaussian is refit on.")] = 3,
     iterations: Annotated[int, typer.Option(help="N: CEM iterations.")] = 4,
     shrink: Annotated[bool, typer.Option(help="Plan only the steps left until T (see README).")] = True,
-    init: Annotated[str, typer.Option(help="First CEM samples: prior (N(0, I)) | posterior (see README).")] = "prior",
+    init: Annotated[
+        str, typer.Option(help="First CEM samples: posterior (the labeled latents' spread) | prior (N(0, I)).")
+    ] = "posterior",
+    project: Annotated[
+        bool, typer.Option(help="Roll out the latent of the action to be executed (see README).")
+    ] = True,
     cost: Annotated[
         str, typer.Option(help="Cost features: encoder (the model's own) | pixels | vgg16:WEIGHTS_FILE.")
     ] = "encoder",
@@ -374,6 +379,7 @@ def servo_cmd(
         iterations=iterations,
         shrink=shrink,
         init=init,
+        project=project,
         seed=seed,
     )
     if episodes is not None:

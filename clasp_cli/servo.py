@@ -32,10 +32,13 @@ class CEMConfig:
     samples: int = 10  # M: sequences per CEM iteration
     elites: int = 3  # M': sequences the Gaussian is refit on
     iterations: int = 4  # N: CEM iterations
+    # The three below depart from the paper where it did not work here (README, "Servoing"):
     shrink: bool = True  # plan only the steps left until T (False: a receding horizon of K)
-    # prior: the first samples come from N(0, I) (the paper); posterior: from the labeled latents'
-    # per-dimension mean and spread, which is where the actions are when the β-KL prior is not met.
-    init: str = "prior"
+    # posterior: the first samples come from the labeled latents' per-dimension mean and spread,
+    # where the actions are (the aggregate posterior is wider than the prior along the action);
+    # prior: from N(0, I), the paper's.
+    init: str = "posterior"
+    project: bool = True  # roll out MLP_lat(clip(MLP_act(z))) instead of z (see Planner._latents)
     seed: int = 0
 
 
@@ -75,6 +78,12 @@ class Planner:
         if self.model.cfg.supervised:
             u = x.clamp(self.low, self.high)
             return self.model.embed_actions(u), u
+        if self.cfg.project:
+            # Roll out the latent of the action that would be executed, so that the plan predicts
+            # what the reacher will do: off the action manifold (or outside the range, which is
+            # clipped) the generator's motion and MLP_act's reading of it disagree.
+            u = self.maps.action(x).clamp(self.low, self.high)
+            return self.maps.latent(u), x
         return x, x
 
     @torch.no_grad()
