@@ -129,10 +129,15 @@ def train_cmd(
     out: Annotated[Path, typer.Option(help="Run folder: checkpoints, metrics.jsonl, sample GIFs.")],
     dataset: Annotated[str, typer.Option(help="Dataset kind (reacher).")] = "reacher",
     model: Annotated[
-        str, typer.Option(help="clasp | baseline (no composability) | supervised (Oh et al., action labels).")
+        str,
+        typer.Option(
+            help="clasp | baseline (no composability) | supervised (Oh et al.) | agrawal (forward/inverse); "
+            "the last two train on action labels."
+        ),
     ] = "clasp",
     labeled: Annotated[
-        Optional[int], typer.Option(help="supervised: train on the first N labeled sequences only (default all).")
+        Optional[int],
+        typer.Option(help="supervised, agrawal: train on the first N labeled sequences only (default all)."),
     ] = None,
     preset: Annotated[
         str, typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU).")
@@ -170,13 +175,14 @@ def train_cmd(
 
     if dataset != "reacher":
         raise ClaspError(f"unknown dataset {dataset!r} (only reacher so far)")
-    if model not in ("clasp", "baseline", "supervised"):
-        raise ClaspError(f"unknown model {model!r}: choose clasp, baseline or supervised")
+    if model not in ("clasp", "baseline", "supervised", "agrawal"):
+        raise ClaspError(f"unknown model {model!r}: choose clasp, baseline, supervised or agrawal")
     if preset not in PRESETS:
         raise ClaspError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
     mcfg, tcfg = get_preset(preset)
     mcfg.composable = model == "clasp"
     mcfg.supervised = model == "supervised"
+    mcfg.forward_inverse = model == "agrawal"
     for name, value in [
         ("beta_z", beta_z),
         ("beta_nu", beta_nu),
@@ -188,8 +194,10 @@ def train_cmd(
     ]:
         if value is not None:
             setattr(mcfg, name, value)
-    if labeled is not None and model != "supervised":
-        raise ClaspError("--labeled applies to --model supervised; CLASP and the baseline train on unlabeled video")
+    if labeled is not None and not mcfg.labeled:
+        raise ClaspError(
+            "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
+        )
     for name, value in [
         ("steps", steps),
         ("batch_size", batch_size),

@@ -4,7 +4,7 @@ At each of T control steps, the cross-entropy method searches latent sequences o
 samples from N(0, I), a diagonal Gaussian per step refit on the M' cheapest, N iterations; the
 cost is the cosine distance between features of the last predicted frame and of the goal. The
 first latent of the best sequence becomes the executed action u* = MLP_act(z*), the reacher
-moves, and the controller replans from the new observation. The supervised model plans over
+moves, and the controller replans from the new observation. The labeled baselines plan over
 actions directly, from a Gaussian spanning the action range.
 """
 
@@ -19,6 +19,7 @@ import torch
 from clasp_cli.eval.latent import to_tensor
 from clasp_cli.features import Features, cosine_distance
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.sim.reacher import Reacher, wrap_deg
 
@@ -53,11 +54,12 @@ class Plan:
 
 
 class Planner:
-    """CEM over latent sequences (or action sequences, for the supervised model)."""
+    """CEM over latent sequences, or over action sequences for the labeled baselines (the
+    supervised model rolls its video out; the forward/inverse model its features)."""
 
     def __init__(
         self,
-        model: CLASP,
+        model: CLASP | ForwardInverse,
         maps: ActionMaps | None,
         features: Features,
         cfg: CEMConfig,
@@ -69,22 +71,42 @@ class Planner:
         self.low, self.high = action_range
         self.device = next(model.parameters()).device
         self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
+        self.in_actions = model.cfg.labeled  # plan over true actions, not latents
 
     def _noise(self, shape: tuple[int, ...]) -> torch.Tensor:
         return torch.randn(shape, generator=self.gen).to(self.device)
 
-    def _latents(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Samples → (latents for the generator, the planned variable as it is refit)."""
-        if self.model.cfg.supervised:
-            u = x.clamp(self.low, self.high)
-            return self.model.embed_actions(u), u
+    def _start(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first sampling distribution (mean, std) over k steps."""
+        if self.in_actions:
+            mu = torch.full((k,), (self.low + self.high) / 2, device=self.device)
+            return mu, torch.full((k,), (self.high - self.low) / 2, device=self.device)
+        z_dim = self.model.cfg.z_dim
+        if self.cfg.init == "posterior":
+            return self.maps.z_mean.expand(k, z_dim), self.maps.z_std.expand(k, z_dim)
+        return torch.zeros(k, z_dim, device=self.device), torch.ones(k, z_dim, device=self.device)
+
+    def _latents(self, x: torch.Tensor) -> torch.Tensor:
+        """Samples of the planned variable → the latents the video model rolls out."""
+        if self.in_actions:
+            return self.model.embed_actions(x.clamp(self.low, self.high))
         if self.cfg.project:
             # Roll out the latent of the action that would be executed, so that the plan predicts
             # what the reacher will do: off the action manifold (or outside the range, which is
             # clipped) the generator's motion and MLP_act's reading of it disagree.
-            u = self.maps.action(x).clamp(self.low, self.high)
-            return self.maps.latent(u), x
-        return x, x
+            return self.maps.latent(self.maps.action(x).clamp(self.low, self.high))
+        return x
+
+    def _cost(self, cond: torch.Tensor, x: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+        """The cost of each of the M samples, in one batch, and what decodes the best one's frames."""
+        if self.model.cfg.forward_inverse:
+            phi = self.model.rollout_features(
+                self.features(cond[:, 0]).expand(len(x), -1), x.clamp(self.low, self.high)
+            )
+            return cosine_distance(phi, goal), ()
+        g, skips = self.model.rollout(cond, self._latents(x))
+        last = self.model.decode(g[:, -1:], skips)[:, 0]  # only the last frame is scored
+        return cosine_distance(self.features(last), goal), (g, skips)
 
     @torch.no_grad()
     def plan(self, obs: np.ndarray, goal_features: torch.Tensor, horizon: int | None = None) -> Plan:
@@ -92,33 +114,24 @@ class Planner:
         t0 = time.perf_counter()
         cfg, k = self.cfg, horizon or self.cfg.horizon
         cond = to_tensor(obs, self.device)[None, None]  # shared by all M rollouts
-        if self.model.cfg.supervised:
-            shape = (cfg.samples, k)
-            mu = torch.full(shape[1:], (self.low + self.high) / 2, device=self.device)
-            sigma = torch.full(shape[1:], (self.high - self.low) / 2, device=self.device)
-        elif cfg.init == "posterior":
-            shape = (cfg.samples, k, self.model.cfg.z_dim)
-            mu, sigma = self.maps.z_mean.expand(shape[1:]), self.maps.z_std.expand(shape[1:])
-        else:
-            shape = (cfg.samples, k, self.model.cfg.z_dim)
-            mu, sigma = torch.zeros(shape[1:], device=self.device), torch.ones(shape[1:], device=self.device)
+        mu, sigma = self._start(k)
         for _ in range(cfg.iterations):
-            lat, var = self._latents(mu + sigma * self._noise(shape))
-            # All M rollouts in one batch; only the last frame is decoded, as only it is scored.
-            g, skips = self.model.rollout(cond, lat)
-            last = self.model.decode(g[:, -1:], skips)[:, 0]
-            cost = cosine_distance(self.features(last), goal_features)
+            x = mu + sigma * self._noise((cfg.samples, *mu.shape))
+            cost, rollout = self._cost(cond, x, goal_features)
             order = torch.argsort(cost)
-            elite = var[order[: cfg.elites]]
+            elite = x[order[: cfg.elites]]
             mu, sigma = elite.mean(0), elite.std(0, unbiased=False) + 1e-3
         best = int(order[0])
-        first = var[best, 0]
-        u = float(first) if self.model.cfg.supervised else float(self.maps.action(first))
+        first = x[best, 0]
+        u = float(first) if self.in_actions else float(self.maps.action(first))
         u = float(np.clip(u, self.low, self.high))  # the reacher executes only the trained range
         ms = (time.perf_counter() - t0) * 1000
-        best_skips = [f[best : best + 1] for f in skips] if skips is not None else None
-        video = self.model.decode(g[best : best + 1], best_skips)[0]
-        video = (video.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
+        video = np.zeros((0, *obs.shape), np.uint8)  # the forward/inverse model predicts no frames
+        if rollout:
+            g, skips = rollout
+            best_skips = [f[best : best + 1] for f in skips] if skips is not None else None
+            frames = self.model.decode(g[best : best + 1], best_skips)[0]
+            video = (frames.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
         return Plan(u, video, float(cost[best]), ms)
 
 

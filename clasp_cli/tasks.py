@@ -46,10 +46,15 @@ def checkpoint_name(path: Path) -> str:
     return path.parent.name if path.name == "last" else path.name
 
 
-def load(checkpoint: str | Path | None, device: str) -> tuple[CLASP, Path]:
-    """A model from a checkpoint path or packaged name."""
+def load(checkpoint: str | Path | None, device: str, need: str = "") -> tuple[CLASP, Path]:
+    """A model from a checkpoint path or packaged name; `need` names what the command needs of it
+    ("latent": a posterior over z, "video": a decoder)."""
     path = resolve_checkpoint(checkpoint)
     model, _ = load_model(path, resolve_device(device))
+    if need == "latent" and model.cfg.labeled:
+        raise ClaspError(f"checkpoint {path} is a labeled baseline: it has no latent z to transplant or map")
+    if need == "video" and model.cfg.forward_inverse:
+        raise ClaspError(f"checkpoint {path} is the forward/inverse model: it predicts features, not video")
     return model, path
 
 
@@ -57,7 +62,7 @@ def transplant_files(
     donor: Path, recipient: Path, checkpoint: str | None, out: Path, side_by_side: bool, device: str
 ) -> dict:
     """Transplant a donor video's motion onto a recipient; write the video, return its JSON."""
-    model, path = load(checkpoint, device)
+    model, path = load(checkpoint, device, "latent")
     size = model.cfg.image_size
     notes: list[str] = []
     d = fit_size(read_frames(donor), size, "donor", notes)
@@ -93,7 +98,7 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
         raise ClaspError(f"--sequences must be > 0, got {n}")
     results, panels = {}, []
     for spec in checkpoints:
-        model, path = load(spec, device)
+        model, path = load(spec, device, "latent")
         if model.cfg.image_size != ds.image_size:
             raise ClaspError(
                 f"checkpoint {path} is for {model.cfg.image_size}px frames, the dataset has {ds.image_size}px"
@@ -134,8 +139,8 @@ def fit_map_files(
 ) -> dict:
     """Fit MLP_lat and MLP_act on `labeled` training sequences of a frozen model; save them."""
     model, path = load(checkpoint, device)
-    if model.cfg.supervised:
-        raise ClaspError(f"checkpoint {path} is the supervised model: it takes actions directly and needs no map")
+    if model.cfg.labeled:
+        raise ClaspError(f"checkpoint {path} is a labeled baseline: it takes actions directly and needs no map")
     ds = _dataset_for(data, model, path)
     train, test = ds.split("train"), ds.split("test")
     if not 1 <= labeled <= len(train):
@@ -179,12 +184,15 @@ def copy_checkpoint(src: Path, dst: Path) -> None:
     os.replace(tmp, dst)
 
 
-def load_predictor(checkpoint: str | Path | None, device: str) -> tuple[CLASP, ActionMaps | None, Path, dict]:
-    """A model, its action map (None for the supervised model), its path and the trained action range."""
-    model, path = load(checkpoint, device)
-    if model.cfg.supervised:
-        low, high = read_config(path).get("data", {}).get("action_range_deg", [-np.inf, np.inf])
-        return model, None, path, {"action_range_deg": [low, high], "labeled": None}
+def load_predictor(
+    checkpoint: str | Path | None, device: str, need: str = ""
+) -> tuple[CLASP, ActionMaps | None, Path, dict]:
+    """A model, its action map (None for the labeled baselines), its path and the trained action range."""
+    model, path = load(checkpoint, device, need)
+    if model.cfg.labeled:
+        doc = read_config(path)
+        low, high = doc.get("data", {}).get("action_range_deg", [-np.inf, np.inf])
+        return model, None, path, {"action_range_deg": [low, high], "labeled": doc["train"].get("labeled") or "all"}
     maps, doc = load_maps(path, resolve_device(device))
     return model, maps, path, doc
 
@@ -199,7 +207,7 @@ def predict_files(
 ) -> dict:
     """Predict the video of an action sequence from a start image or video; write it, return its JSON."""
     u = parse_actions(actions_spec)
-    model, maps, path, doc = load_predictor(checkpoint, device)
+    model, maps, path, doc = load_predictor(checkpoint, device, "video")
     low, high = doc["action_range_deg"]
     check_range(u, low, high)
     size = model.cfg.image_size
@@ -273,7 +281,7 @@ def evaluate_predict(
     else:
         roots = checkpoints
     for spec in roots:
-        model, maps, path, doc = load_predictor(spec, device)
+        model, maps, path, doc = load_predictor(spec, device, "video")
         _dataset_for(data, model, path)
         rows.append(
             {
@@ -386,7 +394,7 @@ def servo_files(
     }
 
 
-SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-supervised")
+SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
 
 
 def evaluate_servo(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str) -> dict:
@@ -455,4 +463,6 @@ def _distance_stats(d: list[float]) -> dict:
 
 
 def _kind(model: CLASP) -> str:
-    return "supervised" if model.cfg.supervised else "clasp" if model.cfg.composable else "baseline"
+    if model.cfg.labeled:
+        return "supervised" if model.cfg.supervised else "agrawal"
+    return "clasp" if model.cfg.composable else "baseline"

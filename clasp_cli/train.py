@@ -23,9 +23,10 @@ from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.media import write_video
-from clasp_cli.model.checkpoint import load_trainer_state, load_weights, save_checkpoint
+from clasp_cli.model.checkpoint import build_model, load_trainer_state, load_weights, save_checkpoint
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.predict import prediction_error
 from clasp_cli.progress import progress_bar
 from clasp_cli.transplant import transplant_eval
@@ -138,14 +139,14 @@ def train(
         # learning rate (to anneal a run in stages) may change.
         changed = {"steps": train_cfg.steps, **({"lr": lr_override} if lr_override else {})}
         train_cfg = TrainConfig(**{**doc["train"], **changed})
-    elif model_cfg.supervised:
+    elif model_cfg.labeled:
         model_cfg.action_scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
-    model = CLASP(model_cfg).to(dev)
+    model = build_model(model_cfg).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
-    if train_cfg.labeled and not model_cfg.supervised:
-        raise ClaspError("--labeled applies to the supervised model; CLASP trains on unlabeled video")
+    if train_cfg.labeled and not model_cfg.labeled:
+        raise ClaspError("--labeled applies to the labeled baselines; CLASP trains on unlabeled video")
     sampler = BatchSampler(
         ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world, train_cfg.labeled
     )
@@ -199,8 +200,8 @@ def train(
             frames, actions = sampler.next()
             batch, actions = to_tensor(frames, dev), torch.from_numpy(actions).to(dev)
             data_s += time.perf_counter() - t_data
-            # CLASP.forward is its loss, so DDP's hooks run; only the supervised model sees actions.
-            loss, logs = net(batch, step, actions if model_cfg.supervised else None)
+            # forward is the loss, so DDP's hooks run; only the labeled baselines see actions.
+            loss, logs = net(batch, step, actions if model_cfg.labeled else None)
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
             for group in opt.param_groups:
@@ -235,7 +236,7 @@ def train(
             if record is not None:
                 with open(log_path, "a") as fh:
                     fh.write(json.dumps(record) + "\n")
-            if step % train_cfg.sample_every == 0 or step == train_cfg.steps:
+            if (step % train_cfg.sample_every == 0 or step == train_cfg.steps) and not model_cfg.forward_inverse:
                 write_samples(model, test, out / "samples", step)
 
     if world > 1:
@@ -243,9 +244,11 @@ def train(
     return {"step": step, **logs}
 
 
-def evaluate(model: CLASP, test: Split) -> dict:
-    """The numbers logged during training: what z carries and transplant error, or for the
-    supervised model its prediction error (it has no latent to probe)."""
+def evaluate(model: CLASP | ForwardInverse, test: Split) -> dict:
+    """The numbers logged during training: what z carries and transplant error; for the
+    supervised model its prediction error, for the forward/inverse model its inverse error."""
+    if model.cfg.forward_inverse:
+        return {"inverse_mean_err": inverse_error(model, test, n=100)}
     if model.cfg.supervised:
         pred = prediction_error(model, None, test, n=100)
         return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
@@ -255,6 +258,15 @@ def evaluate(model: CLASP, test: Split) -> dict:
         "transplant_mean_err": tr.get("mean"),
         "transplant_per_step": tr.get("per_step_mean"),
     }
+
+
+@torch.no_grad()
+def inverse_error(model: ForwardInverse, test: Split, n: int = 100) -> float:
+    """Mean absolute error (deg) of the inverse model on every frame pair of n test sequences."""
+    x = to_tensor(np.asarray(test.frames[:n]), next(model.parameters()).device)
+    phi = model.features(x)
+    u = torch.tensor(np.asarray(test.actions[:n]), device=x.device)
+    return round(float((model.infer_action(phi[:, :-1], phi[:, 1:]) - u).abs().mean()), 4)
 
 
 @torch.no_grad()

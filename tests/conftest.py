@@ -62,3 +62,15 @@ def tiny_supervised(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) 
     cfg = ModelConfig(**TINY, supervised=True)
     train(tiny_plain, out, cfg, replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
     return out / "last"
+
+
+@pytest.fixture(scope="session")
+def tiny_agrawal(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2-step forward/inverse (Agrawal et al.) run on 4 labeled sequences: its last/ checkpoint."""
+    from clasp_cli.model.config import ModelConfig
+    from clasp_cli.train import train
+
+    out = tmp_path_factory.mktemp("runs") / "tiny-agrawal"
+    cfg = ModelConfig(**TINY, forward_inverse=True)
+    train(tiny_plain, out, cfg, replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
+    return out / "last"

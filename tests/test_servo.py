@@ -114,26 +114,17 @@ def test_servo_bad_inputs(tiny_checkpoint: Path, tiny_mapped: Path, goal_png: Pa
     assert res.exit_code == 2 and "--elites must be between 1 and --samples (10)" in res.stderr
 
 
-def test_servo_evaluation_mode_gives_table_2_rows(tiny_mapped: Path, tiny_supervised: Path, tmp_path: Path) -> None:
-    res = run(
-        "servo",
-        "--episodes",
-        3,
-        "--checkpoint",
-        tiny_mapped,
-        "--checkpoint",
-        tiny_supervised,
-        "--steps",
-        2,
-        "--horizon",
-        2,
-        "--json",
-        tmp_path / "t.json",
-    )
+def test_servo_evaluation_mode_gives_table_2_rows(
+    tiny_mapped: Path, tiny_supervised: Path, tiny_agrawal: Path, tmp_path: Path
+) -> None:
+    ckpts = [a for c in (tiny_mapped, tiny_supervised, tiny_agrawal) for a in ("--checkpoint", c)]
+    res = run("servo", "--episodes", 3, *ckpts, "--steps", 2, "--horizon", 2, "--json", tmp_path / "t.json")
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "t.json").read_text())
     rows = {r["row"]: r for r in doc["rows"]}
-    assert list(rows) == ["Start Position", "Random", "tiny-mapped", "tiny-sup"]
+    assert list(rows) == ["Start Position", "Random", "tiny-mapped", "tiny-sup", "tiny-agrawal"]
+    assert [rows[n]["kind"] for n in ("tiny-mapped", "tiny-sup", "tiny-agrawal")] == ["clasp", "supervised", "agrawal"]
+    assert rows["tiny-sup"]["labeled"] == 4 and rows["tiny-mapped"]["labeled"] == 4
     assert all(r["episodes"] == 3 and 0 <= r["mean"] <= 180 for r in rows.values())
     assert rows["tiny-sup"]["ms_per_step"] > 0 and "| Start Position |" in doc["markdown"]
 
@@ -166,3 +157,35 @@ def test_cost_features_rank_the_goal_itself_first(tiny_checkpoint: Path, tmp_pat
     (tmp_path / "bad.pth").write_bytes(b"nope")
     with pytest.raises(ClaspError, match="cannot read VGG16 weights"):
         load_vgg16(tmp_path / "bad.pth")
+
+
+def test_the_forward_inverse_model_plans_but_cannot_predict_video(
+    tiny_plain: Path, tiny_agrawal: Path, goal_png: Path, tmp_path: Path
+) -> None:
+    cfg = json.loads((tiny_agrawal / "config.json").read_text())
+    assert cfg["model"]["forward_inverse"] and cfg["train"]["labeled"] == 4
+    res = run(
+        "servo",
+        "--goal",
+        goal_png,
+        "--start-angle",
+        60,
+        "--checkpoint",
+        tiny_agrawal,
+        "--steps",
+        2,
+        "--out",
+        tmp_path / "s.gif",
+        "--plan-out",
+        tmp_path / "p.png",
+        "--json",
+        tmp_path / "s.json",
+    )
+    assert res.exit_code == 0, res.output
+    assert len(json.loads((tmp_path / "s.json").read_text())["actions"]) == 2
+    start = tiny_plain / "preview" / "seq_000" / "frame_00.png"
+    res = run("predict", start, "--actions", "5", "--checkpoint", tiny_agrawal, "--out", tmp_path / "p.mp4")
+    assert res.exit_code == 2 and "predicts features, not video" in res.stderr
+    for cmd in (["fit-map", "--data", tiny_plain], ["transplant", start, start]):
+        res = run(*cmd, "--checkpoint", tiny_agrawal)
+        assert res.exit_code == 2 and "labeled baseline" in res.stderr, res.output

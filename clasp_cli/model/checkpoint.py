@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.forward_inverse import ForwardInverse
 
 KINDS = ("clasp",)
 
@@ -48,7 +49,7 @@ def _unflat_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tenso
 
 def save_checkpoint(
     path: Path,
-    model: CLASP,
+    model: torch.nn.Module,
     config: dict,
     optimizer: torch.optim.Optimizer | None = None,
     trainer: dict | None = None,
@@ -96,7 +97,7 @@ def read_config(path: Path) -> dict:
     return doc
 
 
-def load_weights(model: CLASP, path: Path) -> None:
+def load_weights(model: torch.nn.Module, path: Path) -> None:
     """Load a checkpoint directory's weights into a model built from its config."""
     try:
         model.load_state_dict(load_file(str(Path(path) / "model.safetensors")))
@@ -104,11 +105,16 @@ def load_weights(model: CLASP, path: Path) -> None:
         raise ClaspError(f"checkpoint {path} does not match its config ({str(e).splitlines()[0]})") from None
 
 
-def load_model(path: Path, device: str | torch.device = "cpu") -> tuple[CLASP, dict]:
+def build_model(cfg: ModelConfig) -> CLASP | ForwardInverse:
+    """The model a configuration describes: a CLASP video model (any variant) or Agrawal's baseline."""
+    return ForwardInverse(cfg) if cfg.forward_inverse else CLASP(cfg)
+
+
+def load_model(path: Path, device: str | torch.device = "cpu") -> tuple[CLASP | ForwardInverse, dict]:
     """Rebuild the model of a checkpoint directory (eval mode) and return it with its config."""
     doc = read_config(path)
     try:
-        model = CLASP(ModelConfig.from_dict(doc["model"]))
+        model = build_model(ModelConfig.from_dict(doc["model"]))
     except (ValueError, TypeError, KeyError) as e:
         raise ClaspError(f"checkpoint {path} has a config this clasp cannot build ({e})") from None
     load_weights(model, path)

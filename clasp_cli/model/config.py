@@ -22,7 +22,11 @@ class ModelConfig:
     # generator is driven by the true action, which also multiplies its output (the action
     # transforms the encoded state). Trained with action labels.
     supervised: bool = False
-    action_scale: float = 40.0  # supervised: actions are divided by this (the data's largest |u|)
+    # True: the forward/inverse-model baseline after Agrawal et al. 2016 (model/forward_inverse.py),
+    # trained with action labels; it has no generator or decoder.
+    forward_inverse: bool = False
+    forward_weight: float = 0.1  # forward_inverse: λ of the forward loss
+    action_scale: float = 40.0  # labeled models: actions are divided by this (the data's largest |u|)
     factors: int = 256  # supervised: width of the multiplicative action-state interaction
     comp_len: int = 4  # C: latents composed into one trajectory latent
     # False: ν composes each window of C latents and is decoded from the window's first frame
@@ -46,6 +50,11 @@ class ModelConfig:
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
     random_cond: bool = True  # draw K from 1..n_cond per batch, so one start frame works too
+
+    @property
+    def labeled(self) -> bool:
+        """Whether the model trains on action labels (the supervised and forward/inverse baselines)."""
+        return self.supervised or self.forward_inverse
 
     @property
     def seq_len(self) -> int:
@@ -80,7 +89,7 @@ class TrainConfig:
     checkpoint_every: int = 250
     grad_clip: float = 100.0
     threads: int = 0  # 0: torch's default
-    labeled: int = 0  # supervised: train on the first N training sequences only (0: all)
+    labeled: int = 0  # labeled models: train on the first N training sequences only (0: all)
 
     def to_dict(self) -> dict:
         return asdict(self)
