@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 
@@ -166,22 +167,28 @@ def fit_map_files(
         "train_errors": map_errors(maps, z.reshape(-1, z.shape[-1]), u.reshape(-1)),
         "heldout": {"sequences": heldout, **errors},
     }
-    if out is not None:
-        copy_checkpoint(path, target)
-    save_maps(target, maps, info)
+    if out is None:
+        save_maps(path, maps, info)
+    else:
+        copy_checkpoint(path, target, lambda folder: save_maps(folder, maps, info))
     return {"checkpoint": str(path), "out": str(target), **info, "seconds": round(time.perf_counter() - t0, 2)}
 
 
-def copy_checkpoint(src: Path, dst: Path) -> None:
-    """Copy a checkpoint's model files (not a run's optimizer state or an old map) to a new folder."""
+def copy_checkpoint(src: Path, dst: Path, add: Callable[[Path], None]) -> None:
+    """Copy a checkpoint's model files (not a run's optimizer state or an old map) to a new folder,
+    let `add` write into it, and only then give it its name: a failure leaves nothing behind."""
     skip = {"optimizer.safetensors", "trainer.json", "map.json", "map.safetensors"}
     tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for f in Path(src).iterdir():
-        if f.is_file() and f.name not in skip:
-            shutil.copy(f, tmp / f.name)
-    os.replace(tmp, dst)
+    try:
+        for f in Path(src).iterdir():
+            if f.is_file() and f.name not in skip:
+                shutil.copy(f, tmp / f.name)
+        add(tmp)
+        os.replace(tmp, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def load_predictor(

@@ -56,7 +56,8 @@ def main() -> None:
             "donor.mp4": donor,
             "recipient.png": items["seq_001/frame_00.png"],
             "start.png": items["seq_002/frame_00.png"],
-            "goal.png": items["seq_002/frame_05.png"],
+            # The actions that lead from start.png to goal.png: `clasp predict` input, servo's answer.
+            "goal.png": {**items["seq_002/frame_05.png"], "actions_from_start": start["actions"][:5]},
         }
         note = "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5])
         write_labels(HERE / "labels.json", labels, 64, note=note)

@@ -1,13 +1,14 @@
-"""Package the grounding issue's checkpoints and measure Table 1 on them.
+"""Package the grounding and servoing checkpoints and measure Tables 1 and 2 on them.
 
-python scripts/package_prediction.py --data DATA --fresh FRESH --supervised RUN --command-supervised "..."
+python scripts/package_prediction.py --data DATA --fresh FRESH --supervised RUN --agrawal RUN \
+    --command-data "..." --command-supervised "..." --command-agrawal "..."
 
 - fits the 100-sequence action maps of checkpoints/reacher-clasp and reacher-baseline in place
   (`clasp fit-map --labeled 100` on DATA's training split);
-- copies the supervised run into checkpoints/reacher-supervised (no optimizer state);
-- measures Table 1 (`clasp predict --data`, 1,000 test sequences, 5 conditioning frames, and 1
-  for the single-image path) on DATA and on FRESH, and writes it into each metrics.json
-  under "prediction".
+- copies the labeled runs into checkpoints/reacher-supervised and reacher-agrawal (no optimizer);
+- measures Table 1 (`clasp predict --data`, 1,000 test sequences, 5 conditioning frames, and 1 for
+  the single-image path) on DATA and FRESH, and Table 2 (`clasp servo --episodes 200`), and writes
+  them into each metrics.json under "prediction" and "servo".
 """
 
 import argparse
@@ -19,7 +20,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CKPTS = ROOT / "checkpoints"
-NAMES = ("reacher-baseline", "reacher-clasp", "reacher-supervised")
+VIDEO = ("reacher-baseline", "reacher-clasp", "reacher-supervised")
+SERVO = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
+SHARED_ROWS = ("Start State", "Random", "Start Position")
 
 
 def clasp(*args: str) -> dict:
@@ -27,11 +30,20 @@ def clasp(*args: str) -> dict:
     return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
 
 
-def table(data: Path, cond: int) -> dict:
-    args = ["predict", "--data", str(data), "--sequences", "1000", "--cond", str(cond)]
-    for name in NAMES:
-        args += ["--checkpoint", str(CKPTS / name)]
-    return clasp(*args)
+def checkpoints(names: tuple[str, ...]) -> list[str]:
+    return [a for n in names for a in ("--checkpoint", str(CKPTS / n))]
+
+
+def copy_run(run: Path, name: str) -> dict:
+    dst = CKPTS / name
+    if dst.exists():
+        shutil.rmtree(dst)
+    dst.mkdir()
+    for f in ("config.json", "model.safetensors"):
+        shutil.copy(run / "last" / f, dst / f)
+    trainer = json.loads((run / "last" / "trainer.json").read_text())
+    log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return {"steps": trainer["step"], "train_wall_s": log[-1]["wall_s"], "steps_per_s": log[-1]["steps_per_s"]}
 
 
 def main() -> None:
@@ -39,51 +51,55 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--fresh", type=Path, required=True)
     ap.add_argument("--supervised", type=Path, required=True, help="run folder of the supervised model")
-    ap.add_argument("--command-supervised", required=True)
+    ap.add_argument("--agrawal", type=Path, required=True, help="run folder of the forward/inverse model")
     ap.add_argument("--command-data", required=True)
+    ap.add_argument("--command-supervised", required=True)
+    ap.add_argument("--command-agrawal", required=True)
     args = ap.parse_args()
-    maps = {}
-    for name in NAMES[:2]:
-        maps[name] = clasp("fit-map", "--checkpoint", str(CKPTS / name), "--data", str(args.data), "--labeled", "100")
-    dst = CKPTS / "reacher-supervised"
-    if dst.exists():
-        shutil.rmtree(dst)
-    dst.mkdir()
-    for f in ("config.json", "model.safetensors"):
-        shutil.copy(args.supervised / "last" / f, dst / f)
-    trainer = json.loads((args.supervised / "last" / "trainer.json").read_text())
-    log = [json.loads(line) for line in (args.supervised / "metrics.jsonl").read_text().splitlines()]
-    results = {
-        "test_split": table(args.data, 5),
-        "test_split_single_image": table(args.data, 1),
-        "fresh_data": table(args.fresh, 5),
+    maps = {n: clasp("fit-map", "--checkpoint", str(CKPTS / n), "--data", str(args.data)) for n in VIDEO[:2]}
+    trained = {
+        "reacher-supervised": (copy_run(args.supervised, "reacher-supervised"), args.command_supervised),
+        "reacher-agrawal": (copy_run(args.agrawal, "reacher-agrawal"), args.command_agrawal),
     }
-    command = (
-        "clasp predict --data DATA --sequences 1000 [--cond 1] --checkpoint checkpoints/reacher-baseline "
-        "--checkpoint checkpoints/reacher-clasp --checkpoint checkpoints/reacher-supervised"
-    )
-    for name in NAMES:
-        path = CKPTS / name / "metrics.json"
-        metrics = json.loads(path.read_text()) if path.is_file() else {"checkpoint": name}
-        if name == "reacher-supervised":
-            metrics.update(
-                steps=trainer["step"],
-                train_wall_s=log[-1]["wall_s"],
-                steps_per_s=log[-1]["steps_per_s"],
-                machine="2 CPU cores (AVX2), two torch threads",
-                commands={"data": args.command_data, "train": args.command_supervised},
-            )
+    predict = ["predict", "--sequences", "1000", *checkpoints(VIDEO)]
+    tables = {
+        "prediction": {
+            "test_split": clasp(*predict, "--data", str(args.data)),
+            "test_split_single_image": clasp(*predict, "--data", str(args.data), "--cond", "1"),
+            "fresh_data": clasp(*predict, "--data", str(args.fresh)),
+        },
+        "servo": {"episodes_200": clasp("servo", "--episodes", "200", *checkpoints(SERVO))},
+    }
+    commands = {
+        "prediction": "clasp predict --data DATA --sequences 1000 [--cond 1] --checkpoint checkpoints/reacher-baseline "
+        "--checkpoint checkpoints/reacher-clasp --checkpoint checkpoints/reacher-supervised",
+        "servo": "clasp servo --episodes 200 --checkpoint checkpoints/reacher-baseline --checkpoint "
+        "checkpoints/reacher-clasp --checkpoint checkpoints/reacher-agrawal --checkpoint checkpoints/reacher-supervised",
+    }
+    for name in SERVO:
+        path = CKPTS / name
+        metrics = json.loads((path / "metrics.json").read_text()) if (path / "metrics.json").is_file() else {}
+        metrics.setdefault("checkpoint", name)
+        metrics.setdefault("commands", {})
+        if name in trained:
+            info, command = trained[name]
+            metrics.update(info, machine="2 CPU cores (AVX2), two torch threads")
+            metrics["commands"].update(data=args.command_data, train=command)
         else:
             metrics["map"] = {k: maps[name][k] for k in ("labeled", "heldout", "train_errors", "seconds")}
             metrics["commands"]["fit_map"] = f"clasp fit-map --checkpoint checkpoints/{name} --data DATA --labeled 100"
-        metrics["prediction"] = {
-            where: {"rows": [r for r in res["rows"] if r["row"] in (name, "Start State", "Random")]}
-            for where, res in results.items()
-        }
-        metrics["commands"]["predict"] = command
-        path.write_text(json.dumps(metrics, indent=2) + "\n")
-    for where, res in results.items():
-        print(f"## {where}\n\n{res['markdown']}\n")
+        for table, results in tables.items():
+            metrics[table] = {
+                where: [r for r in res["rows"] if r["row"] in (name, *SHARED_ROWS)]
+                for where, res in results.items()
+                if any(r["row"] == name for r in res["rows"])
+            }
+            if metrics[table]:
+                metrics["commands"][table] = commands[table]
+        (path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    for table, results in tables.items():
+        for where, res in results.items():
+            print(f"## {table}: {where}\n\n{res['markdown']}\n")
 
 
 if __name__ == "__main__":

@@ -10,20 +10,47 @@ from typer.testing import CliRunner
 from clasp_cli.cli import app
 from clasp_cli.eval.angle import angle_diff
 from clasp_cli.model.checkpoint import load_model
+from clasp_cli.model.maps import load_maps
 from clasp_cli.packaged import resolve_checkpoint
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline"])
+@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline", "reacher-supervised", "reacher-agrawal"])
 def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
     path = resolve_checkpoint(name)
     model, doc = load_model(path)
-    assert model.cfg.composable == (name == "reacher-clasp")
+    assert model.cfg.composable == (name == "reacher-clasp") or model.cfg.labeled
+    assert model.cfg.supervised == (name == "reacher-supervised")
+    assert model.cfg.forward_inverse == (name == "reacher-agrawal")
     metrics = json.loads((path / "metrics.json").read_text())
     assert metrics["commands"]["train"].startswith("clasp train")
     assert (path / "model.safetensors").stat().st_size < 20 * 2**20
+    if not model.cfg.labeled:  # the latent models ship with their 100-sequence map
+        maps, info = load_maps(path)
+        assert info["labeled"] == 100 and maps.z_dim == model.cfg.z_dim
+
+
+def test_default_predict_reaches_the_example_goal(tmp_path: Path) -> None:
+    labels = json.loads((EXAMPLES / "labels.json").read_text())["items"]
+    actions = ",".join(str(a) for a in labels["goal.png"]["actions_from_start"])
+    res = runner.invoke(app, ["predict", str(EXAMPLES / "start.png"), "--actions", actions, "--out", str(tmp_path / "p.mp4")])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["checkpoint"].endswith("reacher-clasp") and doc["frames"] == 6
+    assert abs(angle_diff(doc["angles"][-1], labels["goal.png"]["angles"][0])) < 4.0
+
+
+def test_default_servo_reaches_the_example_goal(tmp_path: Path) -> None:
+    labels = json.loads((EXAMPLES / "labels.json").read_text())["items"]
+    res = runner.invoke(
+        app, ["servo", "--goal", str(EXAMPLES / "goal.png"), "--start", str(EXAMPLES / "start.png"),
+              "--out", str(tmp_path / "s.mp4")]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert abs(angle_diff(doc["final_angle"], labels["goal.png"]["angles"][0])) < 5.0 and doc["final_distance"] < 5.0
 
 
 def test_default_transplant_follows_the_donor(tmp_path: Path) -> None:
