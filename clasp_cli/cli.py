@@ -365,6 +365,9 @@ def servo_cmd(
     cost: Annotated[
         str, typer.Option(help="Cost features: encoder (the model's own) | pixels | vgg16:WEIGHTS_FILE.")
     ] = "encoder",
+    plot: Annotated[
+        Optional[Path], typer.Option(help="Evaluation mode: distance vs labeled sequences (paper Fig. 6 right).")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
 ) -> None:
@@ -393,7 +396,7 @@ def servo_cmd(
     if episodes is not None:
         if goal is not None or start is not None:
             raise ClaspError("--episodes evaluates on random episodes: give no --goal or --start")
-        result = tasks.evaluate_servo(episodes, checkpoint, cfg, cost, device)
+        result = tasks.evaluate_servo(episodes, checkpoint, cfg, cost, device, plot)
         emit_json(result, json_out)
         typer.echo(result["markdown"], err=json_out is None)
         return

@@ -19,7 +19,7 @@ from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.angle import angle_diff, detect_angle, detect_angles
 from clasp_cli.eval.latent import latent_report, to_tensor
-from clasp_cli.eval.plots import pca_figure
+from clasp_cli.eval.plots import efficiency_figure, pca_figure
 from clasp_cli.features import Features
 from clasp_cli.media import read_frames, write_image, write_video
 from clasp_cli.model.checkpoint import load_model, read_config
@@ -198,8 +198,9 @@ def load_predictor(
     model, path = load(checkpoint, device, need)
     if model.cfg.labeled:
         doc = read_config(path)
-        low, high = doc.get("data", {}).get("action_range_deg", [-np.inf, np.inf])
-        return model, None, path, {"action_range_deg": [low, high], "labeled": doc["train"].get("labeled") or "all"}
+        low, high = doc["data"]["action_range_deg"]
+        labeled = doc["train"].get("labeled") or doc["data"].get("counts", {}).get("train", "all")
+        return model, None, path, {"action_range_deg": [low, high], "labeled": labeled}
     maps, doc = load_maps(path, resolve_device(device))
     return model, maps, path, doc
 
@@ -404,7 +405,9 @@ def servo_files(
 SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
 
 
-def evaluate_servo(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str) -> dict:
+def evaluate_servo(
+    episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str, plot: Path | None = None
+) -> dict:
     """Table 2: final distance to the goal over the same random episodes for every row."""
     if episodes <= 0:
         raise ClaspError(f"--episodes must be > 0, got {episodes}")
@@ -450,6 +453,8 @@ def evaluate_servo(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig,
                     "ms_per_step": round(float(np.mean(ms)), 2),
                 }
             )
+    if plot is not None:
+        efficiency_plot(plot, rows, "final distance to the goal (deg)")
     return {
         "episodes": episodes,
         "protocol": "start ~ U[0, 360); goal = start + T actions ~ U[range]; distance of the true final angle",
@@ -458,6 +463,17 @@ def evaluate_servo(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig,
         "rows": rows,
         "markdown": markdown_table(rows, "final distance"),
     }
+
+
+def efficiency_plot(path: Path, rows: list[dict], ylabel: str) -> None:
+    """Fig. 6 right from table rows: each kind's error against its number of labeled sequences."""
+    series: dict[str, list[tuple[int, float, float]]] = {}
+    for r in rows:
+        if isinstance(r.get("labeled"), int) and "mean" in r:
+            series.setdefault(r["kind"], []).append((r["labeled"], r["mean"], r["std"]))
+    if not series:
+        raise ClaspError("--plot needs rows with a known number of labeled sequences")
+    efficiency_figure(path, series, ylabel)
 
 
 def _distance_stats(d: list[float]) -> dict:

@@ -170,6 +170,7 @@ def train(
             "sha256": ds.manifest["checksums"]["sha256"],
             "image_size": ds.image_size,
             "action_range_deg": ds.manifest["action_range_deg"],
+            "counts": ds.manifest["counts"],
         },
     }
     is_main = rank == 0

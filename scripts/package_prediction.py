@@ -34,13 +34,18 @@ def checkpoints(names: tuple[str, ...]) -> list[str]:
     return [a for n in names for a in ("--checkpoint", str(CKPTS / n))]
 
 
-def copy_run(run: Path, name: str) -> dict:
+def copy_run(run: Path, name: str, data: Path) -> dict:
     dst = CKPTS / name
     if dst.exists():
         shutil.rmtree(dst)
     dst.mkdir()
-    for f in ("config.json", "model.safetensors"):
-        shutil.copy(run / "last" / f, dst / f)
+    shutil.copy(run / "last" / "model.safetensors", dst / "model.safetensors")
+    config = json.loads((run / "last" / "config.json").read_text())
+    manifest = json.loads((data / "manifest.json").read_text())
+    if config["data"]["sha256"] != manifest["checksums"]["sha256"]:
+        sys.exit(f"{run} was not trained on {data}")
+    config["data"].setdefault("counts", manifest["counts"])  # runs older than the field
+    (dst / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     trainer = json.loads((run / "last" / "trainer.json").read_text())
     log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     return {"steps": trainer["step"], "train_wall_s": log[-1]["wall_s"], "steps_per_s": log[-1]["steps_per_s"]}
@@ -58,8 +63,8 @@ def main() -> None:
     args = ap.parse_args()
     maps = {n: clasp("fit-map", "--checkpoint", str(CKPTS / n), "--data", str(args.data)) for n in VIDEO[:2]}
     trained = {
-        "reacher-supervised": (copy_run(args.supervised, "reacher-supervised"), args.command_supervised),
-        "reacher-agrawal": (copy_run(args.agrawal, "reacher-agrawal"), args.command_agrawal),
+        "reacher-supervised": (copy_run(args.supervised, "reacher-supervised", args.data), args.command_supervised),
+        "reacher-agrawal": (copy_run(args.agrawal, "reacher-agrawal", args.data), args.command_agrawal),
     }
     predict = ["predict", "--sequences", "1000", *checkpoints(VIDEO)]
     tables = {

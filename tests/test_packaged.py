@@ -35,7 +35,9 @@ def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
 def test_default_predict_reaches_the_example_goal(tmp_path: Path) -> None:
     labels = json.loads((EXAMPLES / "labels.json").read_text())["items"]
     actions = ",".join(str(a) for a in labels["goal.png"]["actions_from_start"])
-    res = runner.invoke(app, ["predict", str(EXAMPLES / "start.png"), "--actions", actions, "--out", str(tmp_path / "p.mp4")])
+    res = runner.invoke(
+        app, ["predict", str(EXAMPLES / "start.png"), "--actions", actions, "--out", str(tmp_path / "p.mp4")]
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["checkpoint"].endswith("reacher-clasp") and doc["frames"] == 6
@@ -45,8 +47,16 @@ def test_default_predict_reaches_the_example_goal(tmp_path: Path) -> None:
 def test_default_servo_reaches_the_example_goal(tmp_path: Path) -> None:
     labels = json.loads((EXAMPLES / "labels.json").read_text())["items"]
     res = runner.invoke(
-        app, ["servo", "--goal", str(EXAMPLES / "goal.png"), "--start", str(EXAMPLES / "start.png"),
-              "--out", str(tmp_path / "s.mp4")]
+        app,
+        [
+            "servo",
+            "--goal",
+            str(EXAMPLES / "goal.png"),
+            "--start",
+            str(EXAMPLES / "start.png"),
+            "--out",
+            str(tmp_path / "s.mp4"),
+        ],
     )
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)

@@ -118,7 +118,10 @@ def test_servo_evaluation_mode_gives_table_2_rows(
     tiny_mapped: Path, tiny_supervised: Path, tiny_agrawal: Path, tmp_path: Path
 ) -> None:
     ckpts = [a for c in (tiny_mapped, tiny_supervised, tiny_agrawal) for a in ("--checkpoint", c)]
-    res = run("servo", "--episodes", 3, *ckpts, "--steps", 2, "--horizon", 2, "--json", tmp_path / "t.json")
+    fig = tmp_path / "fig6.png"
+    res = run(
+        "servo", "--episodes", 3, *ckpts, "--steps", 2, "--horizon", 2, "--json", tmp_path / "t.json", "--plot", fig
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "t.json").read_text())
     rows = {r["row"]: r for r in doc["rows"]}
@@ -127,6 +130,7 @@ def test_servo_evaluation_mode_gives_table_2_rows(
     assert rows["tiny-sup"]["labeled"] == 4 and rows["tiny-mapped"]["labeled"] == 4
     assert all(r["episodes"] == 3 and 0 <= r["mean"] <= 180 for r in rows.values())
     assert rows["tiny-sup"]["ms_per_step"] > 0 and "| Start Position |" in doc["markdown"]
+    assert read_frames(fig).shape[0] == 1 and read_frames(fig).std() > 0  # the efficiency figure
 
 
 def test_episodes_put_the_goal_within_t_steps_of_the_start() -> None:

@@ -51,3 +51,40 @@ def pca_figure(path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], u_r
         cv2.LINE_AA,
     )
     write_image(path, np.concatenate([row, bar_bgr[..., ::-1]], axis=0))
+
+
+def efficiency_figure(path: Path, series: dict[str, list[tuple[int, float, float]]], ylabel: str) -> None:
+    """Fig. 6 right: mean ± std of an error against the number of labeled sequences (log x), one
+    line per method. `series` maps a method to (labeled, mean, std) points."""
+    w, h, pad = 560, 380, 60
+    img = np.full((h, w, 3), 255, np.uint8)  # drawn in BGR
+    points = [p for pts in series.values() for p in pts]
+    xs = np.log10([p[0] for p in points])
+    x_lo, x_hi = xs.min() - 0.2, xs.max() + 0.2
+    y_hi = max(p[1] + p[2] for p in points) * 1.1 or 1.0
+
+    def to_px(n: float, y: float) -> tuple[int, int]:
+        x = pad + (np.log10(n) - x_lo) / (x_hi - x_lo) * (w - 2 * pad)
+        return int(x), int(h - pad - min(y, y_hi) / y_hi * (h - 2 * pad))
+
+    cv2.rectangle(img, (pad, pad), (w - pad, h - pad), (0, 0, 0), 1)
+    for n in sorted({p[0] for p in points}):
+        x, _ = to_px(n, 0)
+        cv2.putText(img, str(n), (x - 15, h - pad + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    for frac in (0.0, 0.25, 0.5, 0.75, 1.0):
+        _, y = to_px(10**x_lo, frac * y_hi)
+        cv2.putText(img, f"{frac * y_hi:.1f}", (8, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "labeled training sequences", (w // 2 - 90, h - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    cv2.putText(img, ylabel, (pad, pad - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    colors = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148)]
+    for i, (name, pts) in enumerate(series.items()):
+        c = colors[i % len(colors)]
+        pts = sorted(pts)
+        px = [to_px(n, m) for n, m, _ in pts]
+        for (n, m, s), (x, y) in zip(pts, px, strict=True):
+            cv2.line(img, (x, to_px(n, m - s)[1]), (x, to_px(n, m + s)[1]), c, 1, cv2.LINE_AA)
+            cv2.circle(img, (x, y), 4, c, -1, cv2.LINE_AA)
+        for a, b in zip(px, px[1:], strict=False):
+            cv2.line(img, a, b, c, 2, cv2.LINE_AA)
+        cv2.putText(img, name, (w - pad - 120, pad + 20 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
+    write_image(path, img[..., ::-1])
