@@ -11,7 +11,7 @@ import torch
 
 from clasp_cli.data.dataset import Split
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import angle_diff, detect_angles, error_stats, per_step_mean
+from clasp_cli.eval.angle import detect_angles, error_report
 from clasp_cli.eval.latent import to_tensor
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.maps import ActionMaps
@@ -50,10 +50,6 @@ def predict(
     return (out.movedim(-3, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
 
 
-def _stats(detected: np.ndarray, target: np.ndarray) -> dict:
-    return {**error_stats(detected, target), "per_step_mean": per_step_mean(angle_diff(detected, target))}
-
-
 class PredictionTask:
     """The Table 1 protocol on the first n test sequences: condition on n_cond frames, predict
     n_future from the true actions, compare detected angles of predicted and true frames."""
@@ -81,12 +77,12 @@ class PredictionTask:
 
     def start_state(self) -> dict:
         """The arm never moves: every predicted frame is the last conditioning frame."""
-        return _stats(np.repeat(self.true_angles[:, :1], self.n_future, axis=1), self.true_angles[:, 1:])
+        return error_report(np.repeat(self.true_angles[:, :1], self.n_future, axis=1), self.true_angles[:, 1:])
 
     def random_actions(self, low: float, high: float, seed: int = 0) -> dict:
         """Random actions from the same range, applied exactly to the last conditioning angle."""
         u = np.random.default_rng(seed).uniform(low, high, (self.n, self.n_future))
-        return _stats(self.true_angles[:, :1] + np.cumsum(u, axis=1), self.true_angles[:, 1:])
+        return error_report(self.true_angles[:, :1] + np.cumsum(u, axis=1), self.true_angles[:, 1:])
 
     def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
         """The error of a model's predictions (maps: its MLP_lat; None for the supervised model)."""
@@ -96,7 +92,7 @@ class PredictionTask:
             sl = slice(lo, min(lo + batch, self.n))
             cond = np.asarray(self.split.frames[sl, :k])
             outs.append(predict(model, maps, cond, self.actions[sl, k - 1 :], self.actions[sl, : k - 1]))
-        return _stats(self._detect(np.concatenate(outs)), self.true_angles[:, 1:])
+        return error_report(self._detect(np.concatenate(outs)), self.true_angles[:, 1:])
 
 
 def prediction_error(model: CLASP, maps: ActionMaps | None, split: Split, n: int = 100) -> dict:

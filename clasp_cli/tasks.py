@@ -42,6 +42,10 @@ def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.n
     return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
 
 
+def _rounded(values: np.ndarray) -> list[float | None]:
+    return [None if np.isnan(a) else round(float(a), 3) for a in np.asarray(values, dtype=np.float64)]
+
+
 def checkpoint_name(path: Path) -> str:
     """A checkpoint's name in tables: its folder, or the run folder of a run's last/."""
     return path.parent.name if path.name == "last" else path.name
@@ -76,17 +80,14 @@ def transplant_files(
         video = np.concatenate([d, video], axis=2)
     write_video(out, video)
     angles = detect_angles(np.concatenate([r[-1:], result]))
-    steps = [None if np.isnan(a) else round(float(a), 3) for a in (np.diff(angles) + 180) % 360 - 180]
     donor_angles = detect_angles(d)
     return {
         "checkpoint": str(path),
         "out": str(out),
         "frames": int(len(video)),
-        "angles": [None if np.isnan(a) else round(float(a), 3) for a in angles],
-        "rotation_per_step": steps,
-        "donor_rotation_per_step": [
-            None if np.isnan(a) else round(float(a), 3) for a in (np.diff(donor_angles) + 180) % 360 - 180
-        ],
+        "angles": _rounded(angles),
+        "rotation_per_step": _rounded(angle_diff(angles[1:], angles[:-1])),
+        "donor_rotation_per_step": _rounded(angle_diff(donor_angles[1:], donor_angles[:-1])),
         "notes": notes,
     }
 
@@ -262,10 +263,6 @@ def predict_files(
         video = np.concatenate([truth_frames, video], axis=2)
     write_video(out, video)
     return result
-
-
-def _rounded(values: np.ndarray) -> list[float | None]:
-    return [None if np.isnan(a) else round(float(a), 3) for a in np.asarray(values, dtype=np.float64)]
 
 
 PREDICT_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-supervised")

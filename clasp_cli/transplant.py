@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from clasp_cli.data.dataset import Split
-from clasp_cli.eval.angle import angle_diff, detect_angles, error_stats, per_step_mean
+from clasp_cli.eval.angle import detect_angles, error_report
 from clasp_cli.eval.latent import to_tensor
 from clasp_cli.model.clasp import CLASP
 
@@ -44,4 +44,4 @@ def transplant_eval(
     lengths = np.repeat(split.arm_length_px()[recipients], steps)
     detected = detect_angles(out.reshape(-1, *out.shape[2:]), method, lengths).reshape(n, steps)
     target = split.angles[recipients, :1] + np.cumsum(split.actions[donors, :steps], axis=1)
-    return {**error_stats(detected, target), "per_step_mean": per_step_mean(angle_diff(detected, target))}
+    return error_report(detected, target)

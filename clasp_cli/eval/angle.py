@@ -163,3 +163,8 @@ def per_step_mean(err: np.ndarray) -> list[float | None]:
         warnings.simplefilter("ignore", RuntimeWarning)  # a step where nothing was detected
         means = np.nanmean(np.abs(err), axis=0)
     return [None if np.isnan(v) else round(float(v), 3) for v in means]
+
+
+def error_report(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """error_stats of (n, steps) angles, with the mean error of each step."""
+    return {**error_stats(pred, truth), "per_step_mean": per_step_mean(angle_diff(pred, truth))}
