@@ -4,7 +4,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner, Result
 
+from clasp_cli.cli import app
 from clasp_cli.data.generate import GenConfig, generate
 from clasp_cli.model.config import TrainConfig
 
@@ -52,25 +54,26 @@ def tiny_mapped(tiny_checkpoint: Path, tiny_plain: Path, tmp_path_factory: pytes
     return out
 
 
-@pytest.fixture(scope="session")
-def tiny_supervised(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 2-step supervised (Oh et al.) run on 4 labeled sequences: its last/ checkpoint."""
+def _tiny_labeled_run(data: Path, out: Path, **flags: bool) -> Path:
     from clasp_cli.model.config import ModelConfig
     from clasp_cli.train import train
 
-    out = tmp_path_factory.mktemp("runs") / "tiny-sup"
-    cfg = ModelConfig(**TINY, supervised=True)
-    train(tiny_plain, out, cfg, replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
+    train(data, out, ModelConfig(**TINY, **flags), replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
     return out / "last"
+
+
+@pytest.fixture(scope="session")
+def tiny_supervised(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2-step supervised (Oh et al.) run on 4 labeled sequences: its last/ checkpoint."""
+    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-sup", supervised=True)
 
 
 @pytest.fixture(scope="session")
 def tiny_agrawal(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-step forward/inverse (Agrawal et al.) run on 4 labeled sequences: its last/ checkpoint."""
-    from clasp_cli.model.config import ModelConfig
-    from clasp_cli.train import train
+    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-agrawal", forward_inverse=True)
 
-    out = tmp_path_factory.mktemp("runs") / "tiny-agrawal"
-    cfg = ModelConfig(**TINY, forward_inverse=True)
-    train(tiny_plain, out, cfg, replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
-    return out / "last"
+
+def run_cli(*args: object) -> Result:
+    """Invoke the clasp command line in-process, every argument as a string."""
+    return CliRunner().invoke(app, [str(a) for a in args])

@@ -6,16 +6,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
-
-from clasp_cli.cli import app
+from conftest import run_cli as run
 
 SUBCOMMANDS = ["gen-data", "train", "fit-map", "transplant", "predict", "servo", "eval-angle"]
-runner = CliRunner()
-
-
-def run(*args: str):
-    return runner.invoke(app, list(args))
 
 
 def test_help_lists_the_seven_subcommands() -> None:

@@ -3,18 +3,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from conftest import run_cli as run
 
-from clasp_cli.cli import app
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.eval.angle import angle_diff
 from clasp_cli.media import read_frames, write_image
-
-runner = CliRunner()
-
-
-def run(*args: object):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def test_fit_map_writes_the_map_beside_a_copy_and_leaves_the_model_frozen(

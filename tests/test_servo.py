@@ -4,21 +4,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
+from conftest import run_cli as run
 
-from clasp_cli.cli import app
 from clasp_cli.errors import ClaspError
 from clasp_cli.features import Features, cosine_distance, load_vgg16, vgg16_features
 from clasp_cli.media import read_frames, write_image
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.servo import CEMConfig, angular_distance, episode_setup
 from clasp_cli.sim.reacher import Reacher
-
-runner = CliRunner()
-
-
-def run(*args: object):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")

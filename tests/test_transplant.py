@@ -2,16 +2,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from typer.testing import CliRunner
+from conftest import run_cli as run
 
-from clasp_cli.cli import app
 from clasp_cli.media import read_frames, write_image, write_video
-
-runner = CliRunner()
-
-
-def run(*args: str):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def test_transplant_writes_recipient_frame_then_one_per_donor_step(
