@@ -47,7 +47,9 @@ def guarded(fn: Callable) -> Callable:
 
 
 def emit_json(obj: dict, path: Optional[Path]) -> None:
-    """Write JSON to `path` atomically, or to stdout."""
+    """Write JSON to `path` atomically, or to stdout; its notes also go to stderr, one per line."""
+    for note in obj.get("notes", []):
+        typer.echo(f"clasp: note: {note}", err=True)
     text = json.dumps(obj, indent=2) + "\n"
     if path is None:
         sys.stdout.write(text)
