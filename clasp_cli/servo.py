@@ -1,11 +1,12 @@
 """Visual servoing by planning in the learned action space (paper §4.3, App. C, Algorithm 1).
 
 At each of T control steps, the cross-entropy method searches latent sequences of horizon K: M
-samples from N(0, I), a diagonal Gaussian per step refit on the M' cheapest, N iterations; the
-cost is the cosine distance between features of the last predicted frame and of the goal. The
-first latent of the best sequence becomes the executed action u* = MLP_act(z*), the reacher
-moves, and the controller replans from the new observation. The labeled baselines plan over
-actions directly, from a Gaussian spanning the action range.
+samples, a diagonal Gaussian per step refit on the M' cheapest, N iterations; the cost is the
+cosine distance between features of the last predicted frame and of the goal. The first latent of
+the best sequence becomes the executed action u* = MLP_act(z*), the reacher moves, and the
+controller replans from the new observation. The labeled baselines plan over actions directly,
+from a Gaussian spanning the action range. Where this departs from the paper (the first samples,
+a shrinking horizon, rolling out projected latents) is in CEMConfig and the README.
 """
 
 from __future__ import annotations
@@ -26,14 +27,14 @@ from clasp_cli.sim.reacher import Reacher, wrap_deg
 
 @dataclass
 class CEMConfig:
-    """Algorithm 1's parameters; the defaults are the paper's (App. C, Table 5)."""
+    """Algorithm 1's parameters: T, K, M, M', N default to the paper's (App. C, Table 5)."""
 
     steps: int = 5  # T: control steps
     horizon: int = 5  # K: predicted frames per plan
     samples: int = 10  # M: sequences per CEM iteration
     elites: int = 3  # M': sequences the Gaussian is refit on
     iterations: int = 4  # N: CEM iterations
-    # The three below depart from the paper where it did not work here (README, "Servoing"):
+    # The three below depart from the paper where it did not work here (README, "Planning"):
     shrink: bool = True  # plan only the steps left until T (False: a receding horizon of K)
     # posterior: the first samples come from the labeled latents' per-dimension mean and spread,
     # where the actions are (the aggregate posterior is wider than the prior along the action);

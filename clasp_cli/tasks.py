@@ -479,6 +479,7 @@ def _distance_stats(d: list[float]) -> dict:
         "episodes": int(a.size),
         **{k: round(float(f(a)), 4) for k, f in (("mean", np.mean), ("std", np.std), ("median", np.median))},
         "p95": round(float(np.percentile(a, 95)), 4),
+        "per_episode": [round(float(v), 3) for v in a],
     }
 
 
