@@ -279,15 +279,10 @@ def evaluate_predict(
         {"row": "Start State", **task.start_state()},
         {"row": "Random", **task.random_actions(low, high, seed)},
     ]
-    if checkpoints is None:
-        roots = [resolve_checkpoint(c) for c in PREDICT_DEFAULTS if _packaged(c)]
-        if not roots:
-            raise ClaspError("no packaged checkpoints are installed; pass --checkpoint")
-    else:
-        roots = checkpoints
-    for spec in roots:
-        model, maps, path, doc = load_predictor(spec, device, "video")
-        _dataset_for(data, model, path)
+    loaded = [load_predictor(spec, device, "video") for spec in checkpoints or packaged(PREDICT_DEFAULTS)]
+    for model, _, path, _ in loaded:
+        _dataset_for(data, model, path)  # every checkpoint must fit the data before any row is computed
+    for model, maps, path, doc in loaded:
         rows.append(
             {
                 "row": checkpoint_name(path),
@@ -309,12 +304,17 @@ def evaluate_predict(
     }
 
 
-def _packaged(name: str) -> bool:
-    try:
-        resolve_checkpoint(name)
-    except ClaspError:
-        return False
-    return True
+def packaged(names: tuple[str, ...]) -> list[Path]:
+    """Those of the named packaged checkpoints that are installed (at least one)."""
+    found = []
+    for name in names:
+        try:
+            found.append(resolve_checkpoint(name))
+        except ClaspError:
+            continue
+    if not found:
+        raise ClaspError("none of the packaged checkpoints is installed; pass --checkpoint")
+    return found
 
 
 def markdown_table(rows: list[dict], what: str = "error") -> str:
@@ -408,10 +408,7 @@ def evaluate_servo(
     """Table 2: final distance to the goal over the same random episodes for every row."""
     if episodes <= 0:
         raise ClaspError(f"--episodes must be > 0, got {episodes}")
-    specs = checkpoints or [c for c in SERVO_DEFAULTS if _packaged(c)]
-    if not specs:
-        raise ClaspError("no packaged checkpoints are installed; pass --checkpoint")
-    loaded = [load_predictor(spec, device) for spec in specs]
+    loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(SERVO_DEFAULTS)]
     ranges = {tuple(doc["action_range_deg"]) for *_, doc in loaded}
     if len(ranges) > 1:
         raise ClaspError(f"the checkpoints were trained on different action ranges: {sorted(ranges)}")
