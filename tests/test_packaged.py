@@ -17,7 +17,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline", "reacher-supervised"])
+@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline", "reacher-supervised", "reacher-agrawal"])
 def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
     path = resolve_checkpoint(name)
     model, doc = load_model(path)
