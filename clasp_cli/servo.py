@@ -19,7 +19,7 @@ import torch
 
 from clasp_cli.eval.latent import to_tensor
 from clasp_cli.features import Features, cosine_distance
-from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.clasp import CLASP, Conditioning
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.sim.reacher import Reacher, wrap_deg
@@ -99,13 +99,14 @@ class Planner:
         return x
 
     def _cost(
-        self, cond: torch.Tensor, x: torch.Tensor, goal: torch.Tensor, cond_latents: torch.Tensor | None
+        self, cond: Conditioning | torch.Tensor, x: torch.Tensor, goal: torch.Tensor
     ) -> tuple[torch.Tensor, tuple]:
-        """The cost of each of the M samples, in one batch, and what decodes the best one's frames."""
+        """The cost of each of the M samples, in one batch, and what decodes the best one's frames.
+        `cond` is the video model's encoded conditioning, or the forward model's current features."""
         if self.model.cfg.forward_inverse:
-            phi0 = self.features(cond[:, -1]).expand(len(x), -1)
-            return cosine_distance(self.model.rollout_features(phi0, x.clamp(self.low, self.high)), goal), ()
-        g, skips = self.model.rollout(cond, self._latents(x), cond_latents)
+            phi = self.model.rollout_features(cond.expand(len(x), -1), x.clamp(self.low, self.high))
+            return cosine_distance(phi, goal), ()
+        g, skips = self.model.rollout_from(cond, self._latents(x))
         last = self.model.decode(g[:, -1:], skips)[:, 0]  # only the last frame is scored
         return cosine_distance(self.features(last), goal), (g, skips)
 
@@ -121,15 +122,20 @@ class Planner:
         uint8, the current one last; the supervised model also needs the k-1 actions between them."""
         t0 = time.perf_counter()
         cfg, k = self.cfg, horizon or self.cfg.horizon
-        cond = to_tensor(observed, self.device)[None]  # shared by all M rollouts
-        cond_latents = None
-        if self.model.cfg.supervised and len(observed) > 1:
-            u = torch.tensor(np.asarray(past_actions, np.float32), device=self.device)
-            cond_latents = self.model.embed_actions(u)[None].expand(cfg.samples, -1, -1)
+        frames = to_tensor(observed, self.device)[None]
+        # Encoded once per plan and shared by all M rollouts of every iteration.
+        if self.model.cfg.forward_inverse:
+            cond = self.features(frames[:, -1])
+        else:
+            cond_latents = None
+            if self.model.cfg.supervised and len(observed) > 1:
+                u = torch.tensor(np.asarray(past_actions, np.float32), device=self.device)
+                cond_latents = self.model.embed_actions(u)[None]
+            cond = self.model.condition(frames, cond_latents)
         mu, sigma = self._start(k)
         for _ in range(cfg.iterations):
             x = mu + sigma * self._noise((cfg.samples, *mu.shape))
-            cost, rollout = self._cost(cond, x, goal_features, cond_latents)
+            cost, rollout = self._cost(cond, x, goal_features)
             order = torch.argsort(cost)
             elite = x[order[: cfg.elites]]
             mu, sigma = elite.mean(0), elite.std(0, unbiased=False) + 1e-3

@@ -50,7 +50,7 @@ def test_servo_executes_t_steps_and_writes_video_plan_and_json(
     doc = json.loads((tmp_path / "s.json").read_text())
     assert len(doc["actions"]) == 3 and len(doc["angles"]) == 4 and doc["start_angle"] == 40.0
     assert all(0.0 <= u <= 40.0 for u in doc["actions"])  # executed actions stay in the trained range
-    assert doc["angles"][-1] == pytest.approx((40 + sum(doc["actions"])) % 360, abs=1e-3)
+    assert doc["angles"][-1] == pytest.approx((40 + sum(doc["actions"])) % 360, abs=0.01)  # JSON rounds to 1e-3
     assert doc["goal_angle"] == pytest.approx(100.0, abs=1.0)
     assert doc["final_distance"] == pytest.approx(angular_distance(doc["final_angle"], doc["goal_angle"]), abs=1e-3)
     assert read_frames(out).shape == (4, 64, 64, 3)

@@ -9,6 +9,7 @@ the transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-
 from __future__ import annotations
 
 import random
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -25,6 +26,14 @@ from clasp_cli.model.networks import (
     mlp,
     sample,
 )
+
+
+class Conditioning(NamedTuple):
+    """Encoded conditioning frames: g (B, K, g_dim), skip features, latents between them (B, K-1, z)."""
+
+    g: torch.Tensor
+    skips: list[torch.Tensor] | None
+    latents: torch.Tensor
 
 
 class CLASP(nn.Module):
@@ -223,19 +232,29 @@ class CLASP(nn.Module):
     ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """`generate` without decoding: the predicted encodings (B, N, g_dim) and the skip features
         to decode them with. A `cond` of batch 1 is shared by all B latent sequences (planning)."""
+        return self.rollout_from(self.condition(cond, cond_latents), latents)
+
+    @torch.no_grad()
+    def condition(self, cond: torch.Tensor, cond_latents: torch.Tensor | None = None) -> Conditioning:
+        """Encode conditioning frames (B, K, 3, S, S) once, with the latents between them
+        (`cond_latents`, or the posterior means), for any number of rollouts from them."""
         g, skips = self.encode(cond)
-        k = cond.shape[1]
-        if g.shape[0] == 1 and latents.shape[0] > 1:
-            b = latents.shape[0]
-            g = g.expand(b, -1, -1)
-            skips = [f.expand(b, *f.shape[1:]) for f in skips] if skips is not None else None
         if cond_latents is not None:
-            z_cond = cond_latents
-        elif k == 1:
-            z_cond = latents[:, :0]
+            z = cond_latents
+        elif cond.shape[1] == 1:
+            z = g.new_zeros(g.shape[0], 0, self.cfg.z_dim)
         elif self.cfg.supervised:
             raise ValueError("the supervised model needs the actions between its conditioning frames")
         else:
-            z_cond = self.infer(g)[0]
-        g_pred = self.unroll(g, torch.cat([z_cond, latents], dim=1))
-        return g_pred[:, k - 1 :], skips
+            z = self.infer(g)[0]
+        return Conditioning(g, skips, z)
+
+    @torch.no_grad()
+    def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        """`rollout` from encoded conditioning; conditioning of batch 1 is shared by all latents."""
+        b = latents.shape[0]
+        g, skips, z = c.g.expand(b, -1, -1), c.skips, c.latents.expand(b, -1, -1)
+        if skips is not None:
+            skips = [f.expand(b, *f.shape[1:]) for f in skips]
+        g_pred = self.unroll(g, torch.cat([z, latents], dim=1))
+        return g_pred[:, c.g.shape[1] - 1 :], skips
