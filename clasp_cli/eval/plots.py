@@ -82,7 +82,7 @@ def efficiency_figure(path: Path, series: dict[str, list[tuple[int, float, float
         pts = sorted(pts)
         px = [to_px(n, m) for n, m, _ in pts]
         for (n, m, s), (x, y) in zip(pts, px, strict=True):
-            cv2.line(img, (x, to_px(n, m - s)[1]), (x, to_px(n, m + s)[1]), c, 1, cv2.LINE_AA)
+            cv2.line(img, (x, to_px(n, max(m - s, 0.0))[1]), (x, to_px(n, m + s)[1]), c, 1, cv2.LINE_AA)
             cv2.circle(img, (x, y), 4, c, -1, cv2.LINE_AA)
         for a, b in zip(px, px[1:], strict=False):
             cv2.line(img, a, b, c, 2, cv2.LINE_AA)
