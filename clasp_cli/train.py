@@ -55,10 +55,8 @@ class BatchSampler:
         """Frames (B, length, S, S, 3) uint8 and the actions between them (B, length-1)."""
         seqs = np.sort(self.rng.choice(self.indices, self.batch, replace=False))
         start = self.rng.integers(0, self.split.frames.shape[1] - self.length + 1)
-        window = slice(start, start + self.length)
-        return np.asarray(self.split.frames[seqs, window]), np.asarray(
-            self.split.actions[seqs, start : start + self.length - 1]
-        )
+        frames = self.split.frames[seqs, start : start + self.length]
+        return np.asarray(frames), np.asarray(self.split.actions[seqs, start : start + self.length - 1])
 
 
 def _dist_info() -> tuple[int, int]:
@@ -143,10 +141,10 @@ def train(
         model_cfg.action_scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
-    model = build_model(model_cfg).to(dev)
-    opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
     if train_cfg.labeled and not model_cfg.labeled:
         raise ClaspError("--labeled applies to the labeled baselines; CLASP trains on unlabeled video")
+    model = build_model(model_cfg).to(dev)
+    opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
     sampler = BatchSampler(
         ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world, train_cfg.labeled
     )

@@ -224,15 +224,7 @@ class CLASP(nn.Module):
         or, by default, the posterior means; `latents` (B, N, z_dim) drive the N frames after the
         last conditioning frame. Returns the N predicted frames (B, N, 3, S, S).
         """
-        return self.decode(*self.rollout(cond, latents, cond_latents))
-
-    @torch.no_grad()
-    def rollout(
-        self, cond: torch.Tensor, latents: torch.Tensor, cond_latents: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-        """`generate` without decoding: the predicted encodings (B, N, g_dim) and the skip features
-        to decode them with. A `cond` of batch 1 is shared by all B latent sequences (planning)."""
-        return self.rollout_from(self.condition(cond, cond_latents), latents)
+        return self.decode(*self.rollout_from(self.condition(cond, cond_latents), latents))
 
     @torch.no_grad()
     def condition(self, cond: torch.Tensor, cond_latents: torch.Tensor | None = None) -> Conditioning:
@@ -251,7 +243,9 @@ class CLASP(nn.Module):
 
     @torch.no_grad()
     def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-        """`rollout` from encoded conditioning; conditioning of batch 1 is shared by all latents."""
+        """`generate` without decoding, from encoded conditioning: the predicted encodings (B, N, g_dim)
+        and the skip features to decode them with. Conditioning of batch 1 is shared by all B
+        latent sequences (the planner's M rollouts)."""
         b = latents.shape[0]
         g, skips, z = c.g.expand(b, -1, -1), c.skips, c.latents.expand(b, -1, -1)
         if skips is not None:
