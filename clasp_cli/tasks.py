@@ -101,10 +101,7 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
     results, panels = {}, []
     for spec in checkpoints:
         model, path = load(spec, device, "latent")
-        if model.cfg.image_size != ds.image_size:
-            raise ClaspError(
-                f"checkpoint {path} is for {model.cfg.image_size}px frames, the dataset has {ds.image_size}px"
-            )
+        check_size(ds, model, path)
         rep, pcs, u = latent_report(model, test, n=1000)
         tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1))
         name = checkpoint_name(path)
@@ -122,11 +119,10 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
     }
 
 
-def _dataset_for(data: Path, model: CLASP, path: Path) -> ReacherDataset:
-    ds = ReacherDataset(data)
+def check_size(ds: ReacherDataset, model: torch.nn.Module, path: Path) -> None:
+    """A checkpoint must take the dataset's frame size."""
     if model.cfg.image_size != ds.image_size:
         raise ClaspError(f"checkpoint {path} is for {model.cfg.image_size}px frames, the dataset has {ds.image_size}px")
-    return ds
 
 
 def _sequence_latents(model: CLASP, frames: np.ndarray, batch: int = 50) -> np.ndarray:
@@ -143,7 +139,8 @@ def fit_map_files(
     model, path = load(checkpoint, device)
     if model.cfg.labeled:
         raise ClaspError(f"checkpoint {path} is a labeled baseline: it takes actions directly and needs no map")
-    ds = _dataset_for(data, model, path)
+    ds = ReacherDataset(data)
+    check_size(ds, model, path)
     train, test = ds.split("train"), ds.split("test")
     if not 1 <= labeled <= len(train):
         raise ClaspError(f"--labeled must be between 1 and the {len(train)} training sequences, got {labeled}")
@@ -281,7 +278,7 @@ def evaluate_predict(
     ]
     loaded = [load_predictor(spec, device, "video") for spec in checkpoints or packaged(PREDICT_DEFAULTS)]
     for model, _, path, _ in loaded:
-        _dataset_for(data, model, path)  # every checkpoint must fit the data before any row is computed
+        check_size(ds, model, path)  # every checkpoint must fit the data before any row is computed
     for model, maps, path, doc in loaded:
         rows.append(
             {
