@@ -48,7 +48,13 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
     (dst / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     trainer = json.loads((run / "last" / "trainer.json").read_text())
     log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    return {"steps": trainer["step"], "train_wall_s": log[-1]["wall_s"], "steps_per_s": log[-1]["steps_per_s"]}
+    threads = config["train"]["threads"] or "default"
+    return {
+        "steps": trainer["step"],
+        "train_wall_s": log[-1]["wall_s"],
+        "steps_per_s": log[-1]["steps_per_s"],
+        "machine": f"2 CPU cores (AVX2), torch threads: {threads}",
+    }
 
 
 def main() -> None:
@@ -88,18 +94,19 @@ def main() -> None:
         metrics.setdefault("commands", {})
         if name in trained:
             info, command = trained[name]
-            metrics.update(info, machine="2 CPU cores (AVX2), two torch threads")
+            metrics.update(info)
             metrics["commands"].update(data=args.command_data, train=command)
         else:
             metrics["map"] = {k: maps[name][k] for k in ("labeled", "heldout", "train_errors", "seconds")}
             metrics["commands"]["fit_map"] = f"clasp fit-map --checkpoint checkpoints/{name} --data DATA --labeled 100"
         for table, results in tables.items():
-            metrics[table] = {
+            measured = {
                 where: [r for r in res["rows"] if r["row"] in (name, *SHARED_ROWS)]
                 for where, res in results.items()
                 if any(r["row"] == name for r in res["rows"])
             }
-            if metrics[table]:
+            if measured:
+                metrics[table] = measured
                 metrics["commands"][table] = commands[table]
         (path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     for table, results in tables.items():
