@@ -391,6 +391,7 @@ def servo_files(
         "angles": [round(a, 3) for a in run["angles"]],
         "final_angle": round(final, 3),
         "final_distance": None if np.isnan(goal_angle) else round(angular_distance(final, goal_angle), 3),
+        "plan_cost_per_step": [round(p.cost, 6) for p in run["plans"]],  # cosine distance of the best plan
         "ms_per_step": round(float(np.mean([p.ms for p in run["plans"]])), 2),
         "notes": notes,
     }
