@@ -79,7 +79,9 @@ def main(
 @guarded
 def gen_data(
     out: Annotated[Path, typer.Option(help="Dataset folder to write.")],
-    dataset: Annotated[str, typer.Option(help="Which dataset to simulate (only 'reacher').")] = "reacher",
+    dataset: Annotated[
+        str, typer.Option(help="reacher (pybullet), or bair: small synthetic files in the BAIR archive's format.")
+    ] = "reacher",
     variant: Annotated[str, typer.Option(help="plain | backgrounds | agents.")] = "plain",
     train: Annotated[int, typer.Option("--train", help="Training sequences.")] = 10000,
     test: Annotated[int, typer.Option("--test", help="Test sequences.")] = 1000,
@@ -100,12 +102,13 @@ def gen_data(
     ] = None,
 ) -> None:
     """Simulate the reacher in pybullet and write a dataset (frames, actions, angles, manifest)."""
-    from clasp_cli.data.generate import GenConfig, generate
+    from clasp_cli.data.generate import GenConfig, generate, generate_bair_synthetic
 
+    if dataset == "bair":
+        emit_json(generate_bair_synthetic(out, train, test, seed, overwrite), json_out)
+        return
     if dataset != "reacher":
-        raise ClaspError(
-            f"gen-data simulates only the reacher (got --dataset {dataset!r}); BAIR is read from its files"
-        )
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
     cfg = GenConfig(
         variant=variant,
         n_train=train,
@@ -127,9 +130,11 @@ def gen_data(
 @app.command("train")
 @guarded
 def train_cmd(
-    data: Annotated[Path, typer.Option(help="Dataset folder (from gen-data).")],
+    data: Annotated[Path, typer.Option(help="Dataset folder (gen-data), or the BAIR train/ test/ TFRecord folder.")],
     out: Annotated[Path, typer.Option(help="Run folder: checkpoints, metrics.jsonl, sample GIFs.")],
-    dataset: Annotated[str, typer.Option(help="Dataset kind (reacher).")] = "reacher",
+    dataset: Annotated[
+        str, typer.Option(help="reacher | bair (softmotion30_44k TFRecords, read directly).")
+    ] = "reacher",
     model: Annotated[
         str,
         typer.Option(
@@ -164,6 +169,10 @@ def train_cmd(
     independence_warmup: Annotated[
         Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
     ] = None,
+    skips: Annotated[
+        Optional[bool],
+        typer.Option(help="Decoder skip connections from frame 0 (default: on for the backgrounds variant only)."),
+    ] = None,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     threads: Annotated[int, typer.Option(help="CPU threads (0: torch's default).")] = 0,
@@ -171,12 +180,11 @@ def train_cmd(
     resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last checkpoint.")] = False,
 ) -> None:
     """Train the CLASP video model (or its baseline) on unlabeled video."""
+    from clasp_cli.data.dataset import open_dataset
     from clasp_cli.model.config import PRESETS
     from clasp_cli.model.config import preset as get_preset
     from clasp_cli.train import train
 
-    if dataset != "reacher":
-        raise ClaspError(f"unknown dataset {dataset!r} (only reacher so far)")
     if model not in ("clasp", "baseline", "supervised", "agrawal"):
         raise ClaspError(f"unknown model {model!r}: choose clasp, baseline, supervised or agrawal")
     if preset not in PRESETS:
@@ -196,6 +204,12 @@ def train_cmd(
     ]:
         if value is not None:
             setattr(mcfg, name, value)
+    variant = open_dataset(data, dataset).variant
+    if variant == "bair" and mcfg.labeled:
+        raise ClaspError(f"--model {model} trains on the reacher's angle labels; on BAIR train clasp or baseline")
+    # The paper's choice (App. B): a static textured scene is copied through skips, the uniform
+    # background needs none.
+    mcfg.skips = skips if skips is not None else variant in ("backgrounds", "bair")
     if labeled is not None and not mcfg.labeled:
         raise ClaspError(
             "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
@@ -214,7 +228,18 @@ def train_cmd(
     tcfg.seed, tcfg.threads = seed, threads
     lr_override = lr if resume else None
     emit_json(
-        train(data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr_override), None
+        train(
+            data,
+            out,
+            mcfg,
+            tcfg,
+            device=device,
+            resume=resume,
+            preset_name=preset,
+            lr_override=lr_override,
+            dataset=dataset,
+        ),
+        None,
     )
 
 
@@ -313,11 +338,31 @@ def predict_cmd(
     sequences: Annotated[int, typer.Option(help="Evaluation mode: test sequences.")] = 500,
     cond: Annotated[int, typer.Option(help="Evaluation mode: conditioning frames (1: from a single image).")] = 5,
     horizon: Annotated[int, typer.Option(help="Evaluation mode: predicted frames.")] = 10,
+    dataset: Annotated[str, typer.Option(help="Evaluation mode: reacher | bair.")] = "reacher",
+    videos: Annotated[
+        Optional[Path], typer.Option(help="BAIR evaluation: write truth and predictions here, to annotate.")
+    ] = None,
+    annotations: Annotated[
+        Optional[Path], typer.Option(help="BAIR: Table 1's relative end-effector error from this annotation JSON.")
+    ] = None,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
 ) -> None:
     """Predict the video an action sequence produces (or, with --data, measure Table 1)."""
     from clasp_cli import tasks
+    from clasp_cli.eval.endeffector import endeffector_table
 
+    if annotations is not None:
+        result = endeffector_table(annotations)
+        emit_json(result, json_out)
+        typer.echo(result["markdown"], err=json_out is None)
+        return
+    if dataset == "bair":
+        if data is None or videos is None:
+            raise ClaspError("BAIR evaluation: give --data DIR and --videos OUT (then --annotations FILE)")
+        emit_json(tasks.bair_prediction_videos(data, checkpoint, sequences, cond, horizon, videos, device), json_out)
+        return
+    if dataset != "reacher":
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
     if data is not None:
         if start is not None or actions is not None:
             raise ClaspError("--data evaluates on a dataset: give no START or --actions")

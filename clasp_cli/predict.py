@@ -54,7 +54,7 @@ class PredictionTask:
     """The Table 1 protocol on the first n test sequences: condition on n_cond frames, predict
     n_future from the true actions, compare detected angles of predicted and true frames."""
 
-    def __init__(self, split: Split, n: int, n_cond: int = 5, n_future: int = 10, method: str = "edges") -> None:
+    def __init__(self, split: Split, n: int, n_cond: int = 5, n_future: int = 10, method: str | None = None) -> None:
         if n <= 0:
             raise ClaspError(f"--sequences must be > 0, got {n}")
         if n > len(split):
@@ -63,7 +63,8 @@ class PredictionTask:
             raise ClaspError(
                 f"{n_cond} conditioning + {n_future} predicted frames do not fit {split.frames.shape[1]}-frame sequences"
             )
-        self.split, self.n, self.n_cond, self.n_future, self.method = split, n, n_cond, n_future, method
+        self.split, self.n, self.n_cond, self.n_future = split, n, n_cond, n_future
+        self.method = method or split.detector
         self.lengths = split.arm_length_px()[:n]
         end = n_cond + n_future
         self.actions = np.asarray(split.actions[:n, : end - 1], dtype=np.float32)

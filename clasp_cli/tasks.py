@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -13,11 +14,12 @@ import cv2
 import numpy as np
 import torch
 
-from clasp_cli.data.actions import check_range, parse_actions
-from clasp_cli.data.dataset import ReacherDataset
+from clasp_cli.data.actions import check_range, check_vector_range, parse_actions
+from clasp_cli.data.bair import BairDataset
+from clasp_cli.data.dataset import ReacherDataset, open_dataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import angle_diff, detect_angle, detect_angles
+from clasp_cli.eval.angle import angle_diff, detect_angle, detect_angles, detector_for
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.eval.plots import efficiency_figure, pca_figure
 from clasp_cli.features import Features
@@ -63,6 +65,11 @@ def load(checkpoint: str | Path | None, device: str, need: str = "") -> tuple[CL
     return model, path
 
 
+def checkpoint_detector(path: Path) -> str | None:
+    """The angle detector for what a checkpoint was trained on; None for BAIR (no angle)."""
+    return detector_for(read_config(path)["data"].get("variant", "plain"))
+
+
 def transplant_files(
     donor: Path, recipient: Path, checkpoint: str | None, out: Path, side_by_side: bool, device: str
 ) -> dict:
@@ -79,17 +86,18 @@ def transplant_files(
     if side_by_side:
         video = np.concatenate([d, video], axis=2)
     write_video(out, video)
-    angles = detect_angles(np.concatenate([r[-1:], result]))
-    donor_angles = detect_angles(d)
-    return {
-        "checkpoint": str(path),
-        "out": str(out),
-        "frames": int(len(video)),
-        "angles": _rounded(angles),
-        "rotation_per_step": _rounded(angle_diff(angles[1:], angles[:-1])),
-        "donor_rotation_per_step": _rounded(angle_diff(donor_angles[1:], donor_angles[:-1])),
-        "notes": notes,
-    }
+    doc = {"checkpoint": str(path), "out": str(out), "frames": int(len(video))}
+    method = checkpoint_detector(path)
+    if method is not None:
+        angles = detect_angles(np.concatenate([r[-1:], result]), method)
+        donor_angles = detect_angles(d, method)
+        doc.update(
+            detector=method,
+            angles=_rounded(angles),
+            rotation_per_step=_rounded(angle_diff(angles[1:], angles[:-1])),
+            donor_rotation_per_step=_rounded(angle_diff(donor_angles[1:], donor_angles[:-1])),
+        )
+    return {**doc, "notes": notes}
 
 
 def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot: Path | None, device: str) -> dict:
@@ -139,7 +147,7 @@ def fit_map_files(
     model, path = load(checkpoint, device)
     if model.cfg.labeled:
         raise ClaspError(f"checkpoint {path} is a labeled baseline: it takes actions directly and needs no map")
-    ds = ReacherDataset(data)
+    ds = open_dataset(data, read_config(path)["data"].get("dataset", "reacher"))
     check_size(ds, model, path)
     train, test = ds.split("train"), ds.split("test")
     if not 1 <= labeled <= len(train):
@@ -153,16 +161,25 @@ def fit_map_files(
     t0 = time.perf_counter()
     # The video model is frozen: latents are computed once, without gradients, and only the maps train.
     z = _sequence_latents(model, np.asarray(train.frames[:labeled]))
+    # one (z, u) pair per transition; u is a number (reacher) or a vector (BAIR's move)
     u = np.asarray(train.actions[:labeled])
-    maps = fit_maps(z.reshape(-1, z.shape[-1]), u.reshape(-1), fit)
+    u = u.reshape(-1, *u.shape[2:])
+    maps = fit_maps(z.reshape(-1, z.shape[-1]), u, fit)
     z_te = _sequence_latents(model, np.asarray(test.frames[:heldout]))
-    errors = map_errors(maps, z_te.reshape(-1, z_te.shape[-1]), np.asarray(test.actions[:heldout]).reshape(-1))
+    u_te = np.asarray(test.actions[:heldout])
+    errors = map_errors(maps, z_te.reshape(-1, z_te.shape[-1]), u_te.reshape(-1, *u_te.shape[2:]))
+    described = ds.describe()
     info = {
         "labeled": labeled,
-        "data": {"root": str(ds.root.resolve()), "variant": ds.variant, "sha256": ds.manifest["checksums"]["sha256"]},
-        "action_range_deg": ds.manifest["action_range_deg"],
+        "data": {k: described.get(k) for k in ("root", "dataset", "variant", "sha256")},
+        **(
+            {"action_range_deg": described["action_range_deg"]}
+            if "action_range_deg" in described
+            # a vector action's trained range: per-component extremes of the labeled moves
+            else {"action_range": [u.min(0).round(6).tolist(), u.max(0).round(6).tolist()]}
+        ),
         "fit": asdict(fit),
-        "train_errors": map_errors(maps, z.reshape(-1, z.shape[-1]), u.reshape(-1)),
+        "train_errors": map_errors(maps, z.reshape(-1, z.shape[-1]), u),
         "heldout": {"sequences": heldout, **errors},
     }
     if out is None:
@@ -212,10 +229,12 @@ def predict_files(
     device: str,
 ) -> dict:
     """Predict the video of an action sequence from a start image or video; write it, return its JSON."""
-    u = parse_actions(actions_spec)
     model, maps, path, doc = load_predictor(checkpoint, device, "video")
-    low, high = doc["action_range_deg"]
-    check_range(u, low, high)
+    u = parse_actions(actions_spec, maps.u_dim if maps is not None else 1)
+    if "action_range" in doc:  # a vector action (BAIR)
+        check_vector_range(u, *doc["action_range"])
+    else:
+        check_range(u, *doc["action_range_deg"])
     size = model.cfg.image_size
     frames = read_frames(start)
     if frames.shape[1:3] != (size, size):
@@ -241,25 +260,66 @@ def predict_files(
         truth_frames = truth_frames[: len(u) + 1]
     pred = predict(model, maps, frames[None], u[None])[0]
     video = np.concatenate([frames[-1:], pred])  # the starting state, then one frame per action
-    angles = detect_angles(video)
-    rotation = angle_diff(angles[1:], angles[:-1])
     result = {
         "checkpoint": str(path),
         "out": str(out),
         "frames": int(len(video)),
-        "actions": [round(float(a), 4) for a in u],
-        "angles": _rounded(angles),
-        "rotation_per_step": _rounded(rotation),
-        "rotation_error_per_step": _rounded(np.abs(angle_diff(rotation, u))),
+        "actions": np.round(u, 6).tolist(),
         "notes": notes,
     }
+    method = checkpoint_detector(path)
+    if method is not None:
+        angles = detect_angles(video, method)
+        rotation = angle_diff(angles[1:], angles[:-1])
+        result.update(
+            detector=method,
+            angles=_rounded(angles),
+            rotation_per_step=_rounded(rotation),
+            rotation_error_per_step=_rounded(np.abs(angle_diff(rotation, u))),
+        )
     if truth_frames is not None:
-        true_angles = detect_angles(truth_frames)
-        result["truth_angles"] = _rounded(true_angles)
-        result["angle_error"] = _rounded(np.abs(angle_diff(angles, true_angles)))
+        if method is not None:
+            true_angles = detect_angles(truth_frames, method)
+            result["truth_angles"] = _rounded(true_angles)
+            result["angle_error"] = _rounded(np.abs(angle_diff(angles, true_angles)))
         video = np.concatenate([truth_frames, video], axis=2)
     write_video(out, video)
     return result
+
+
+def bair_prediction_videos(
+    data: Path, checkpoints: list[str] | None, n: int, n_cond: int, n_future: int, videos: Path, device: str
+) -> dict:
+    """BAIR's Table 1 needs annotated end-effector positions: write, per test sequence, the true
+    frames and each checkpoint's prediction from the true moves (the last conditioning frame first),
+    and an annotation template to fill in for `clasp predict --annotations`."""
+    if not checkpoints:
+        raise ClaspError("BAIR has no packaged checkpoint: pass --checkpoint (a model trained with --dataset bair)")
+    test = BairDataset(data).split("test")
+    if not 1 <= n <= len(test):
+        raise ClaspError(f"--sequences must be between 1 and the {len(test)} test sequences, got {n}")
+    end = n_cond + n_future
+    if n_cond < 1 or end > test.frames.shape[1]:
+        raise ClaspError(f"{n_cond} conditioning + {n_future} predicted frames do not fit 30-frame trajectories")
+    loaded = [load_predictor(spec, device, "video") for spec in checkpoints]
+    videos.mkdir(parents=True, exist_ok=True)
+    template: dict[str, dict] = {}
+    names = [checkpoint_name(path) for _, _, path, _ in loaded]
+    for i in progress_iter(range(n), "predicting"):
+        frames = test.frames[i, :end]
+        entry = {"truth": [None] * (n_future + 1)}
+        write_video(videos / f"seq_{i:03d}_truth.mp4", frames[n_cond - 1 :])
+        for (model, maps, _, _), name in zip(loaded, names, strict=True):
+            pred = predict(model, maps, frames[None, :n_cond], test.actions[i, n_cond - 1 : end - 1][None])[0]
+            write_video(videos / f"seq_{i:03d}_{name}.mp4", np.concatenate([frames[n_cond - 1 : n_cond], pred]))
+            entry[name] = [None] * (n_future + 1)
+        template[str(i)] = entry
+    tpl = videos / "annotations.json"
+    tpl.write_text(
+        json.dumps({"frames": "the last conditioning frame, then one per predicted frame", "sequences": template})
+        + "\n"
+    )
+    return {"data": str(data), "sequences": n, "rows": names, "videos": str(videos), "annotation_template": str(tpl)}
 
 
 PREDICT_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-supervised")

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from clasp_cli.data.dataset import ReacherDataset, Split
+from clasp_cli.data.bair import BairDataset, BairSplit
+from clasp_cli.data.dataset import ReacherDataset, Split, open_dataset
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import latent_report, to_tensor
@@ -92,7 +93,7 @@ def _gather(obj: dict, world: int) -> list[dict]:
     return out
 
 
-def check_data(ds: ReacherDataset, cfg: ModelConfig) -> None:
+def check_data(ds: ReacherDataset | BairDataset, cfg: ModelConfig) -> None:
     """The dataset must match the model's image size and be long enough."""
     if ds.image_size != cfg.image_size:
         raise ClaspError(f"dataset {ds.root} has {ds.image_size}px frames; the model preset expects {cfg.image_size}px")
@@ -110,6 +111,7 @@ def train(
     show_progress: bool = True,
     preset_name: str = "",
     lr_override: float | None = None,
+    dataset: str = "reacher",
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics.
 
@@ -122,7 +124,7 @@ def train(
     dev = resolve_device(device)
     if train_cfg.threads:
         torch.set_num_threads(train_cfg.threads)
-    ds = ReacherDataset(data)
+    ds = open_dataset(data, dataset)
     check_data(ds, model_cfg)
     out = Path(out)
     last = out / "last"
@@ -162,14 +164,7 @@ def train(
     config = {
         "train": train_cfg.to_dict(),
         "preset": preset_name,
-        "data": {
-            "root": str(ds.root.resolve()),
-            "variant": ds.variant,
-            "sha256": ds.manifest["checksums"]["sha256"],
-            "image_size": ds.image_size,
-            "action_range_deg": ds.manifest["action_range_deg"],
-            "counts": ds.manifest["counts"],
-        },
+        "data": ds.describe(),
     }
     is_main = rank == 0
     if is_main:
@@ -243,14 +238,17 @@ def train(
     return {"step": step, **logs}
 
 
-def evaluate(model: CLASP | ForwardInverse, test: Split) -> dict:
-    """The numbers logged during training: what z carries and transplant error; for the
-    supervised model its prediction error, for the forward/inverse model its inverse error."""
+def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit) -> dict:
+    """The numbers logged during training: what z carries and transplant error (on BAIR, which has
+    no detector, what z carries only); for the supervised model its prediction error, for the
+    forward/inverse model its inverse error."""
     if model.cfg.forward_inverse:
         return {"inverse_mean_err": inverse_error(model, test, n=100)}
     if model.cfg.supervised:
         pred = prediction_error(model, None, test, n=100)
         return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
+    if isinstance(test, BairSplit):
+        return {"latent": latent_report(model, test, n=1000)[0]}
     tr = transplant_eval(model, test, n=100)
     return {
         "latent": latent_report(model, test, n=1000)[0],

@@ -25,12 +25,13 @@ def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray) -> np.nda
 
 
 def transplant_eval(
-    model: CLASP, split: Split, n: int = 100, steps: int = 10, seed: int = 0, method: str = "edges"
+    model: CLASP, split: Split, n: int = 100, steps: int = 10, seed: int = 0, method: str | None = None
 ) -> dict:
     """Mean absolute angle error of transplants between different test sequences.
 
     Target angle of output frame t: the recipient's true start angle plus the donor's true
-    rotations up to t; the output's angle is read by the angle detector.
+    rotations up to t; the output's angle is read by the angle detector (`method`, default the
+    split's own).
     """
     steps = min(steps, split.frames.shape[1] - 1)
     rng = np.random.default_rng(seed)
@@ -42,6 +43,6 @@ def transplant_eval(
         outs.append(transplant(model, np.asarray(split.frames[d, : steps + 1]), np.asarray(split.frames[r, :1])))
     out = np.concatenate(outs)
     lengths = np.repeat(split.arm_length_px()[recipients], steps)
-    detected = detect_angles(out.reshape(-1, *out.shape[2:]), method, lengths).reshape(n, steps)
+    detected = detect_angles(out.reshape(-1, *out.shape[2:]), method or split.detector, lengths).reshape(n, steps)
     target = split.angles[recipients, :1] + np.cumsum(split.actions[donors, :steps], axis=1)
     return error_report(detected, target)

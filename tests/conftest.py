@@ -77,3 +77,11 @@ def tiny_agrawal(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 def run_cli(*args: object) -> Result:
     """Invoke the clasp command line in-process, every argument as a string."""
     return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def one_line_error(res: Result, needle: str) -> None:
+    """The CLI failed on bad input as it must: exit 2, one line on stderr naming the problem."""
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert "Traceback" not in res.output

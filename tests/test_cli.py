@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import one_line_error
 from conftest import run_cli as run
 
 SUBCOMMANDS = ["gen-data", "train", "fit-map", "transplant", "predict", "servo", "eval-angle"]
@@ -50,13 +51,6 @@ def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
         "eval-angle", str(out / "preview" / "seq_000" / "frame_03.png"), "--truth", str(out / "preview" / "labels.json")
     )
     assert json.loads(res.stdout)["error"]["frames"] == 1
-
-
-def one_line_error(res, needle: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], res.stderr
-    assert "Traceback" not in res.output
 
 
 def test_bad_inputs_fail_in_one_line(tmp_path: Path, tiny_plain: Path) -> None:

@@ -2,6 +2,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from conftest import one_line_error
 from conftest import run_cli as run
 
 from clasp_cli.media import read_frames, write_image, write_video
@@ -84,11 +85,6 @@ def test_transplant_evaluation_mode_prints_the_bars(tiny_plain: Path, tiny_check
     assert {"pca_var_ratio", "pc1_pearson_u", "knn_r2_u", "knn_r2_pose"} <= model["latent"].keys()
     assert model["transplant"]["frames"] == 4 * 5
     assert read_frames(tmp_path / "fig3.png").shape[0] == 1
-
-
-def one_line_error(res, needle: str) -> None:
-    assert res.exit_code == 2, res.output
-    assert len(res.stderr.strip().splitlines()) == 1 and needle in res.stderr, res.stderr
 
 
 def test_transplant_bad_inputs(tiny_plain: Path, tiny_checkpoint: Path, tmp_path: Path) -> None:

@@ -1,4 +1,5 @@
-"""Action sequences from the command line: inline, a JSON file or a CSV file (degrees, CCW)."""
+"""Action sequences from the command line: inline, a JSON file or a CSV file (the reacher: degrees,
+CCW; BAIR: (dx, dy) end-effector moves)."""
 
 from __future__ import annotations
 
@@ -26,11 +27,25 @@ def _numbers(values: list, source: str) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
-def parse_actions(spec: str) -> np.ndarray:
-    """Actions from "12,30,5", a .json file (a list, or {"actions": [...]}) or a .csv file.
+def _flat(values: list) -> list:
+    return [x for v in values for x in (_flat(v) if isinstance(v, list) else [v])]
+
+
+def parse_actions(spec: str, dim: int = 1) -> np.ndarray:
+    """Actions from "12,30,5", a .json file (a list, or {"actions": [...]}) or a .csv file: (N,), or
+    (N, dim) for vector actions given as consecutive numbers ("0.01,0,-0.02,0.03", [[dx, dy], ...]).
 
     A CSV is read row by row, cell by cell; a first row that is not numeric is a header.
     """
+    u = _parse(spec)
+    if dim == 1:
+        return u
+    if u.size % dim:
+        raise ClaspError(f"{u.size} numbers do not make {dim}-number actions (give {dim} per action)")
+    return u.reshape(-1, dim)
+
+
+def _parse(spec: str) -> np.ndarray:
     path = Path(spec)
     if path.suffix.lower() in (".json", ".csv"):
         if not path.is_file():
@@ -44,7 +59,7 @@ def parse_actions(spec: str) -> np.ndarray:
                 doc = doc.get("actions")
             if not isinstance(doc, list):
                 raise ClaspError(f'actions file {path} must hold a list of numbers or {{"actions": [...]}}')
-            return _numbers(doc, str(path))
+            return _numbers(_flat(doc), str(path))
         with open(path, newline="") as fh:
             rows = [[c.strip() for c in row if c.strip()] for row in csv.reader(fh)]
         rows = [r for r in rows if r]
@@ -63,6 +78,18 @@ def _is_numeric(row: list[str]) -> bool:
     except ValueError:
         return False
     return True
+
+
+def check_vector_range(actions: np.ndarray, low: list[float], high: list[float]) -> None:
+    """Refuse vector actions outside the per-component range of the labeled ones the map was fit on."""
+    lo, hi = np.asarray(low), np.asarray(high)
+    bad = np.flatnonzero(((actions < lo - 1e-9) | (actions > hi + 1e-9)).any(-1))
+    if bad.size:
+        i = int(bad[0])
+        raise ClaspError(
+            f"action {i + 1} {np.round(actions[i], 6).tolist()} is outside the range of the labeled moves "
+            f"(min {np.round(lo, 6).tolist()}, max {np.round(hi, 6).tolist()}); the map has never seen it"
+        )
 
 
 def check_range(actions: np.ndarray, low: float, high: float) -> None:

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from clasp_cli.data.bair import BairDataset
 from clasp_cli.errors import ClaspError
+from clasp_cli.eval.angle import detector_for
 from clasp_cli.sim.reacher import HALF_EXTENT
 
 FORMAT = "clasp-dataset"
@@ -62,6 +64,7 @@ class Split:
     arm_half_width: np.ndarray
     background: np.ndarray
     image_size: int
+    variant: str = "plain"
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -69,6 +72,11 @@ class Split:
     def arm_length_px(self) -> np.ndarray:
         """Arm length of each sequence in pixels."""
         return self.arm_length * self.image_size / (2 * HALF_EXTENT)
+
+    @property
+    def detector(self) -> str:
+        """The angle-detector method that measures this variant."""
+        return detector_for(self.variant) or "edges"
 
 
 class ReacherDataset:
@@ -103,6 +111,20 @@ class ReacherDataset:
     def variant(self) -> str:
         return str(self.manifest["variant"])
 
+    def describe(self) -> dict:
+        """What a checkpoint records about the data it was trained on."""
+        return {
+            "root": str(self.root.resolve()),
+            "dataset": "reacher",
+            "variant": self.variant,
+            "sha256": self.manifest["checksums"]["sha256"],
+            "image_size": self.image_size,
+            "action_range_deg": self.manifest["action_range_deg"],
+            "counts": self.manifest["counts"],
+            "appearance": self.manifest.get("appearance"),
+            "backgrounds": self.manifest.get("backgrounds"),
+        }
+
     def split(self, name: str) -> Split:
         """Open a split, checking every array's shape against the manifest."""
         if name not in SPLITS:
@@ -121,7 +143,7 @@ class ReacherDataset:
                     f"the manifest says {dtype}{list(shape)}"
                 )
             arrays[key] = arr
-        return Split(name=name, image_size=self.image_size, **arrays)
+        return Split(name=name, image_size=self.image_size, variant=self.variant, **arrays)
 
     def verify(self) -> None:
         """Recompute every file's checksum against the manifest (reads the whole dataset)."""
@@ -129,6 +151,15 @@ class ReacherDataset:
             path = self.root / rel
             if not path.is_file() or sha256_file(path) != digest:
                 raise ClaspError(f"dataset {self.root} is corrupt: checksum of {rel} does not match")
+
+
+def open_dataset(root: Path, kind: str = "reacher") -> ReacherDataset | BairDataset:
+    """A reacher dataset folder (gen-data) or, for kind 'bair', the BAIR archive's TFRecord folder."""
+    if kind == "bair":
+        return BairDataset(root)
+    if kind != "reacher":
+        raise ClaspError(f"unknown dataset {kind!r}: choose reacher or bair")
+    return ReacherDataset(root)
 
 
 def contents_checksum(root: Path, counts: dict[str, int]) -> dict:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli import __version__
+from clasp_cli.data.bair import write_synthetic
 from clasp_cli.data.dataset import (
     FORMAT,
     FORMAT_VERSION,
@@ -217,6 +218,23 @@ def generate(
         "frames_per_second": round(total / seconds, 1),
         "workers": workers,
     }
+
+
+def generate_bair_synthetic(out: Path, n_train: int, n_test: int, seed: int = 0, overwrite: bool = False) -> dict:
+    """Small synthetic files in the BAIR archive's exact format (train/ and test/ TFRecords), to try
+    the BAIR pipeline without the 30 GB download; written under a temporary name, then renamed."""
+    if n_train <= 0 or n_test <= 0:
+        raise ClaspError(f"--train and --test must be > 0 (got {n_train} and {n_test})")
+    tmp = prepare_out(out, overwrite)
+    try:
+        counts = write_synthetic(tmp, n_train, n_test, seed=seed)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return {"out": str(out), "dataset": "bair (synthetic)", "counts": counts}
 
 
 def _appearance_manifest(cfg: GenConfig) -> dict:

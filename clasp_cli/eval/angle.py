@@ -84,6 +84,14 @@ def _ray_peak(theta: np.ndarray, w: np.ndarray) -> float:
     return float(np.radians(np.argmax(smooth) + 0.5))
 
 
+def detector_for(variant: str) -> str | None:
+    """The method that measures a dataset variant (README, "Measuring the angle"); None for BAIR,
+    which has no arm angle. Edges fail on textured backgrounds, where the arm's colour still works."""
+    if variant == "bair":
+        return None
+    return "color" if variant == "backgrounds" else "edges"
+
+
 def detect_angle(frame: np.ndarray, method: str = "edges", arm_length_px: float | None = None) -> float:
     """Absolute angle (deg, [0, 360)) of one (H, W, 3) uint8 RGB frame; NaN if no arm is found.
 

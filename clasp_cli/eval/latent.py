@@ -9,19 +9,27 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from clasp_cli.data.bair import BairSplit
 from clasp_cli.data.dataset import Split
 from clasp_cli.model.clasp import CLASP
 
 
-def frame_pairs(split: Split, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n random consecutive test pairs: frames (n, 2, S, S, 3), actions u (n,), previous angles (n,)."""
+def frame_pairs(split: Split | BairSplit, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n random consecutive test pairs: frames (n, 2, S, S, 3), actions u (n,) or (n, 2), and the pose
+    before the action as features (n, k): cos/sin of the reacher's angle, BAIR's end-effector position."""
     rng = np.random.default_rng(seed)
     seqs = rng.integers(0, len(split), n)
     ts = rng.integers(1, split.frames.shape[1], n)
-    order = np.argsort(seqs, kind="stable")  # memory-map friendly
-    seqs, ts = seqs[order], ts[order]
-    frames = np.stack([split.frames[s, t - 1 : t + 1] for s, t in zip(seqs, ts, strict=True)])
-    return frames, split.actions[seqs, ts - 1].astype(np.float64), split.angles[seqs, ts - 1].astype(np.float64)
+    order = np.argsort(seqs, kind="stable")  # memory-map and record-cache friendly
+    pairs = list(zip(seqs[order].tolist(), ts[order].tolist(), strict=True))
+    frames = np.stack([split.frames[s, t - 1 : t + 1] for s, t in pairs])
+    u = np.stack([split.actions[s, t - 1] for s, t in pairs]).astype(np.float64)
+    if isinstance(split, BairSplit):
+        pose = np.stack([split.endeffector[s, t - 1] for s, t in pairs]).astype(np.float64)
+    else:
+        rad = np.radians(np.array([split.angles[s, t - 1] for s, t in pairs], np.float64))
+        pose = np.stack([np.cos(rad), np.sin(rad)], 1)
+    return frames, u, pose
 
 
 def to_tensor(frames: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
@@ -77,8 +85,9 @@ def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
     return r2(np.concatenate(preds), np.concatenate(trues))
 
 
-def probe_report(mu: np.ndarray, u: np.ndarray, prev_angle: np.ndarray) -> tuple[dict, np.ndarray]:
-    """PCA and probes of latents mu (n, d) against the true action u and previous angle (deg).
+def probe_report(mu: np.ndarray, u: np.ndarray, pose: np.ndarray) -> tuple[dict, np.ndarray]:
+    """PCA and probes of latents mu (n, d) against the true action u (n,) or (n, k) and the pose
+    features before it (n, m).
 
     Returns the report and the first two principal components (n, 2).
     """
@@ -87,9 +96,9 @@ def probe_report(mu: np.ndarray, u: np.ndarray, prev_angle: np.ndarray) -> tuple
     var = s**2 / max(np.sum(s**2), 1e-12)
     pcs = centred @ vt[:2].T
     pc1 = pcs[:, 0]
-    pearson = float(np.corrcoef(pc1, u)[0, 1]) if pc1.std() > 0 else 0.0
-    rad = np.radians(prev_angle)
-    pose = np.stack([np.cos(rad), np.sin(rad)], 1)
+    u_cols = u.reshape(len(u), -1)
+    # |r| of PC1 with the action (its best-correlated component, for a 2-D action)
+    pearson = max(abs(float(np.corrcoef(pc1, c)[0, 1])) for c in u_cols.T) if pc1.std() > 0 else 0.0
     # The other direction, weighted by variance as the PCA is: how much of z the action alone
     # explains. Probes of the pose *from* z miss codes that wind around the circle several times
     # (a sinusoid of the pose with k periods); z predicted from u catches any pose dependence.
@@ -98,7 +107,7 @@ def probe_report(mu: np.ndarray, u: np.ndarray, prev_angle: np.ndarray) -> tuple
     report = {
         "pairs": int(len(mu)),
         "pca_var_ratio": [round(float(v), 4) for v in var[:3]],
-        "pc1_pearson_u": round(abs(pearson), 4),
+        "pc1_pearson_u": round(pearson, 4),
         "knn_r2_u": round(knn_r2(mu, u), 4),
         "knn_r2_pose": round(knn_r2(mu, pose), 4),
         "linear_r2_u": round(linear_r2(mu, u), 4),
@@ -108,11 +117,13 @@ def probe_report(mu: np.ndarray, u: np.ndarray, prev_angle: np.ndarray) -> tuple
     return report, pcs
 
 
-def latent_report(model: CLASP, split: Split, n: int = 1000, seed: int = 0) -> tuple[dict, np.ndarray, np.ndarray]:
+def latent_report(
+    model: CLASP, split: Split | BairSplit, n: int = 1000, seed: int = 0
+) -> tuple[dict, np.ndarray, np.ndarray]:
     """PCA of the posterior means of n test pairs, and what they predict (u, the pose).
 
-    Returns the report, the first two principal components (n, 2) and the true actions (n,).
+    Returns the report, the first two principal components (n, 2) and the true actions.
     """
-    frames, u, prev_angle = frame_pairs(split, n, seed)
-    report, pcs = probe_report(posterior_means(model, frames), u, prev_angle)
+    frames, u, pose = frame_pairs(split, n, seed)
+    report, pcs = probe_report(posterior_means(model, frames), u, pose)
     return report, pcs, u

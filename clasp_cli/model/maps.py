@@ -29,27 +29,31 @@ MAP_KIND = "clasp-map"
 
 
 class ActionMaps(nn.Module):
-    """MLP_lat: action (deg) → latent, and MLP_act: latent → action (deg)."""
+    """MLP_lat: action → latent, and MLP_act: latent → action. An action is one number (the
+    reacher's rotation, deg; shape (...,)) or `u_dim` numbers (BAIR's (dx, dy); shape (..., u_dim))."""
 
-    def __init__(self, z_dim: int, hidden: tuple[int, ...] = (32, 32)) -> None:
+    def __init__(self, z_dim: int, hidden: tuple[int, ...] = (32, 32), u_dim: int = 1) -> None:
         super().__init__()
-        self.z_dim, self.hidden = z_dim, tuple(hidden)
-        self.lat = mlp([1, *hidden, z_dim])
-        self.act = mlp([z_dim, *hidden, 1])
-        # Actions are standardised inside the maps (degrees in, degrees out).
-        self.register_buffer("u_mean", torch.zeros(()))
-        self.register_buffer("u_std", torch.ones(()))
+        self.z_dim, self.hidden, self.u_dim = z_dim, tuple(hidden), u_dim
+        self.lat = mlp([u_dim, *hidden, z_dim])
+        self.act = mlp([z_dim, *hidden, u_dim])
+        # Actions are standardised inside the maps (the data's units in and out).
+        shape = () if u_dim == 1 else (u_dim,)
+        self.register_buffer("u_mean", torch.zeros(shape))
+        self.register_buffer("u_std", torch.ones(shape))
         # The labeled latents' mean and spread per dimension: where planning looks for actions.
         self.register_buffer("z_mean", torch.zeros(z_dim))
         self.register_buffer("z_std", torch.ones(z_dim))
 
     def latent(self, u: torch.Tensor) -> torch.Tensor:
-        """MLP_lat: actions (...,) in degrees → latents (..., z_dim)."""
-        return self.lat(((u - self.u_mean) / self.u_std)[..., None])
+        """MLP_lat: actions (...,) or (..., u_dim) → latents (..., z_dim)."""
+        un = (u - self.u_mean) / self.u_std
+        return self.lat(un[..., None] if self.u_dim == 1 else un)
 
     def action(self, z: torch.Tensor) -> torch.Tensor:
-        """MLP_act: latents (..., z_dim) → actions (...,) in degrees."""
-        return self.act(z)[..., 0] * self.u_std + self.u_mean
+        """MLP_act: latents (..., z_dim) → actions (...,) or (..., u_dim)."""
+        a = self.act(z)
+        return (a[..., 0] if self.u_dim == 1 else a) * self.u_std + self.u_mean
 
 
 @dataclass
@@ -64,13 +68,13 @@ class MapFit:
 
 
 def fit_maps(z: np.ndarray, u: np.ndarray, fit: MapFit, hidden: tuple[int, ...] = (32, 32)) -> ActionMaps:
-    """Fit both MLPs to latents z (n, z_dim) and actions u (n,) by mean squared error."""
+    """Fit both MLPs to latents z (n, z_dim) and actions u (n,) or (n, u_dim) by mean squared error."""
     torch.manual_seed(fit.seed)
-    maps = ActionMaps(z.shape[1], hidden)
+    maps = ActionMaps(z.shape[1], hidden, 1 if u.ndim == 1 else u.shape[1])
     zt = torch.tensor(z, dtype=torch.float32)
     ut = torch.tensor(u, dtype=torch.float32)
-    maps.u_mean.fill_(float(ut.mean()))
-    maps.u_std.fill_(float(ut.std().clamp_min(1e-6)))
+    maps.u_mean.copy_(ut.mean(0))
+    maps.u_std.copy_(ut.std(0).clamp_min(1e-6))
     # z's scale: the latent loss is measured per unit of z's spread, so no dimension dominates.
     z_std = zt.std(0).clamp_min(1e-6)
     maps.z_mean.copy_(zt.mean(0))
@@ -82,7 +86,7 @@ def fit_maps(z: np.ndarray, u: np.ndarray, fit: MapFit, hidden: tuple[int, ...] 
     for _ in range(fit.steps):
         idx = torch.randint(0, len(zt), (min(fit.batch, len(zt)),), generator=gen)
         loss_lat = ((maps.latent(ut[idx]) - zt[idx]) / z_std).pow(2).mean()
-        loss_act = (maps.act(zt[idx])[:, 0] - un[idx]).pow(2).mean()
+        loss_act = (maps.act(zt[idx]) - un[idx].reshape(len(idx), -1)).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         (loss_lat + loss_act).backward()
         opt.step()
@@ -92,10 +96,13 @@ def fit_maps(z: np.ndarray, u: np.ndarray, fit: MapFit, hidden: tuple[int, ...] 
 
 @torch.no_grad()
 def map_errors(maps: ActionMaps, z: np.ndarray, u: np.ndarray) -> dict:
-    """Held-out errors: MLP_act in degrees, MLP_lat as R² of z and RMSE in z units."""
+    """Held-out errors: MLP_act in degrees (a vector action: Euclidean, in the data's units),
+    MLP_lat as R² of z and RMSE in z units."""
     zt = torch.tensor(z, dtype=torch.float32)
     ut = torch.tensor(u, dtype=torch.float32)
-    err_u = (maps.action(zt) - ut).abs()
+    diff = maps.action(zt) - ut
+    err_u = diff.abs() if maps.u_dim == 1 else diff.norm(dim=-1)
+    unit = "_deg" if maps.u_dim == 1 else ""
     z_hat = maps.latent(ut)
     ss_res = (z_hat - zt).pow(2).sum(0)
     ss_tot = (zt - zt.mean(0)).pow(2).sum(0).clamp_min(1e-12)
@@ -103,8 +110,8 @@ def map_errors(maps: ActionMaps, z: np.ndarray, u: np.ndarray) -> dict:
     r2 = float(1 - ss_res.sum() / ss_tot.sum())
     return {
         "pairs": int(len(u)),
-        "act_mean_abs_err_deg": round(float(err_u.mean()), 4),
-        "act_median_abs_err_deg": round(float(err_u.median()), 4),
+        f"act_mean_abs_err{unit}": round(float(err_u.mean()), 4),
+        f"act_median_abs_err{unit}": round(float(err_u.median()), 4),
         "lat_r2": round(r2, 4),
         "lat_rmse": round(float((z_hat - zt).pow(2).mean().sqrt()), 4),
     }
@@ -115,7 +122,7 @@ def save_maps(folder: Path, maps: ActionMaps, info: dict) -> None:
     folder = Path(folder)
     with atomic_path(folder / "map.safetensors") as tmp:
         save_file({k: v.detach().cpu().contiguous() for k, v in maps.state_dict().items()}, str(tmp))
-    doc = {"kind": MAP_KIND, "z_dim": maps.z_dim, "hidden": list(maps.hidden), **info}
+    doc = {"kind": MAP_KIND, "z_dim": maps.z_dim, "hidden": list(maps.hidden), "u_dim": maps.u_dim, **info}
     with atomic_path(folder / "map.json") as tmp:
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
 
@@ -134,7 +141,7 @@ def load_maps(folder: Path, device: torch.device | str = "cpu") -> tuple[ActionM
         )
     try:
         doc = json.loads((folder / "map.json").read_text())
-        maps = ActionMaps(int(doc["z_dim"]), tuple(doc["hidden"]))
+        maps = ActionMaps(int(doc["z_dim"]), tuple(doc["hidden"]), int(doc.get("u_dim", 1)))
         maps.load_state_dict(load_file(str(folder / "map.safetensors")))
     except (json.JSONDecodeError, KeyError, TypeError, RuntimeError, OSError, SafetensorError) as e:
         raise ClaspError(f"checkpoint {folder}: the action map is corrupt ({str(e).splitlines()[0]})") from None
