@@ -147,7 +147,8 @@ def train_cmd(
         typer.Option(help="supervised, agrawal: train on the first N labeled sequences only (default all)."),
     ] = None,
     preset: Annotated[
-        str, typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU).")
+        str,
+        typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU) | paper-bair (GPU)."),
     ] = "cpu",
     steps: Annotated[Optional[int], typer.Option(help="Training steps (default: the preset's).")] = None,
     batch_size: Annotated[Optional[int], typer.Option(help="Batch size (default: the preset's).")] = None,
@@ -209,7 +210,7 @@ def train_cmd(
         raise ClaspError(f"--model {model} trains on the reacher's angle labels; on BAIR train clasp or baseline")
     # The paper's choice (App. B): a static textured scene is copied through skips, the uniform
     # background needs none.
-    mcfg.skips = skips if skips is not None else variant in ("backgrounds", "bair")
+    mcfg.skips = skips if skips is not None else mcfg.skips or variant in ("backgrounds", "bair")
     if labeled is not None and not mcfg.labeled:
         raise ClaspError(
             "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
@@ -291,6 +292,9 @@ def transplant_cmd(
         Optional[Path], typer.Option(help="Evaluation mode: transplant between test sequences of this dataset.")
     ] = None,
     sequences: Annotated[int, typer.Option(help="Evaluation mode: number of donor/recipient pairs.")] = 100,
+    donors: Annotated[
+        str, typer.Option(help="Evaluation mode: donors from the test split, or train (other arms, backgrounds).")
+    ] = "test",
     plot: Annotated[
         Optional[Path], typer.Option(help="Evaluation mode: write the latent PCA figure (paper Fig. 3) here.")
     ] = None,
@@ -302,7 +306,7 @@ def transplant_cmd(
     if data is not None:
         if donor is not None or recipient is not None:
             raise ClaspError("--data evaluates on a dataset: give no DONOR/RECIPIENT")
-        emit_json(tasks.evaluate_transplant(data, checkpoint or [None], sequences, plot, device), json_out)
+        emit_json(tasks.evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors), json_out)
         return
     if donor is None or recipient is None:
         raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
@@ -385,6 +389,9 @@ def servo_cmd(
     goal: Annotated[Optional[Path], typer.Option(help="Goal image.")] = None,
     start: Annotated[Optional[Path], typer.Option(help="Start image (its angle is detected).")] = None,
     start_angle: Annotated[Optional[float], typer.Option(help="Start angle in degrees (default: random).")] = None,
+    background: Annotated[
+        Optional[Path], typer.Option(help="Static scene behind the arm (the goal's), for a backgrounds checkpoint.")
+    ] = None,
     checkpoint: Annotated[
         Optional[list[str]],
         typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several with --episodes."),
@@ -452,7 +459,7 @@ def servo_cmd(
     if checkpoint and len(checkpoint) > 1:
         raise ClaspError("one --checkpoint only, outside the --episodes evaluation mode")
     ckpt = checkpoint[0] if checkpoint else None
-    emit_json(tasks.servo_files(goal, start, start_angle, ckpt, out, plan_out, cfg, cost, device), json_out)
+    emit_json(tasks.servo_files(goal, start, start_angle, ckpt, out, plan_out, cfg, cost, device, background), json_out)
 
 
 @app.command("eval-angle")

@@ -31,7 +31,8 @@ from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.predict import PredictionTask, predict
 from clasp_cli.progress import progress_iter
 from clasp_cli.servo import CEMConfig, Planner, angular_distance, episode_setup, plan_figure, servo
-from clasp_cli.sim.reacher import Reacher, wrap_deg
+from clasp_cli.sim.backgrounds import BackgroundSource, source_from_manifest
+from clasp_cli.sim.reacher import Appearance, Reacher, wrap_deg
 from clasp_cli.transplant import transplant, transplant_eval
 
 
@@ -100,10 +101,14 @@ def transplant_files(
     return {**doc, "notes": notes}
 
 
-def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot: Path | None, device: str) -> dict:
-    """The model issue's bars on a dataset's test split: latent structure and transplant error."""
+def evaluate_transplant(
+    data: Path, checkpoints: list[str | None], n: int, plot: Path | None, device: str, donors: str = "test"
+) -> dict:
+    """The model issue's bars on a dataset's test split: latent structure and transplant error.
+    `donors` 'train': the motion comes from training sequences (other arm shapes, backgrounds)."""
     ds = ReacherDataset(data)
     test = ds.split("test")
+    donor_split = ds.split(donors) if donors != "test" else None
     if n <= 0:
         raise ClaspError(f"--sequences must be > 0, got {n}")
     results, panels = {}, []
@@ -111,7 +116,7 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
         model, path = load(spec, device, "latent")
         check_size(ds, model, path)
         rep, pcs, u = latent_report(model, test, n=1000)
-        tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1))
+        tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1), donor_split=donor_split)
         name = checkpoint_name(path)
         results[name] = {"checkpoint": str(path), "composable": model.cfg.composable, "latent": rep, "transplant": tr}
         panels.append((f"{name}: PC1 {rep['pca_var_ratio'][0]:.0%} var, |r| with u {rep['pc1_pearson_u']:.2f}", pcs, u))
@@ -121,6 +126,8 @@ def evaluate_transplant(data: Path, checkpoints: list[str | None], n: int, plot:
     return {
         "data": str(data),
         "split": "test",
+        "donors": donors,
+        "detector": test.detector,
         "sequences": n,
         "models": results,
         **({"plot": str(plot)} if plot else {}),
@@ -394,6 +401,15 @@ def _goal_image(path: Path, size: int) -> np.ndarray:
     return frames[-1]
 
 
+def held_out_scene(path: Path) -> tuple[Appearance, BackgroundSource | None]:
+    """The held-out scene of a checkpoint's training data: the test arm and, for the backgrounds
+    variant, the pool of held-out backgrounds that servo episodes draw from."""
+    data = read_config(path)["data"]
+    appearance = Appearance(**((data.get("appearance") or {}).get("test") or {}))
+    source = source_from_manifest(data["backgrounds"]) if data.get("variant") == "backgrounds" else None
+    return appearance, source
+
+
 def servo_files(
     goal: Path,
     start: Path | None,
@@ -404,19 +420,31 @@ def servo_files(
     cfg: CEMConfig,
     cost: str,
     device: str,
+    background: Path | None = None,
 ) -> dict:
-    """Servo the simulated reacher to a goal image; write the executed video (and the plan figure)."""
+    """Servo the simulated reacher to a goal image; write the executed video (and the plan figure).
+    `background`: the static scene behind the arm (that of the goal image), for the backgrounds variant."""
     if start is not None and start_angle is not None:
         raise ClaspError("give --start or --start-angle, not both")
     model, maps, path, doc = load_predictor(checkpoint, device)
     size = model.cfg.image_size
     goal_img = _goal_image(goal, size)
     notes = []
-    goal_angle = float(detect_angle(goal_img))
+    method = checkpoint_detector(path) or "edges"
+    appearance, source = held_out_scene(path)
+    scene = None
+    if background is not None:
+        scene = fit_size(read_frames(background)[:1], size, "background", notes)[0]
+    elif source is not None:
+        notes.append(
+            "the checkpoint was trained on textured backgrounds; the simulated scene is the plain one "
+            "(pass --background IMAGE, the goal's)"
+        )
+    goal_angle = float(detect_angle(goal_img, method))
     if np.isnan(goal_angle):
         notes.append(f"no arm detected in {goal}: planning toward it anyway, no distance reported")
     if start is not None:
-        start_angle = float(detect_angle(_goal_image(start, size)))
+        start_angle = float(detect_angle(_goal_image(start, size), method))
         if np.isnan(start_angle):
             raise ClaspError(f"no arm detected in the start image {start}: give --start-angle instead")
     elif start_angle is None:
@@ -431,7 +459,7 @@ def servo_files(
                 f"{high:g}° reach {cfg.steps * high:g}°: planning toward it"
             )
     planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
-    with Reacher(size=size) as env:
+    with Reacher(appearance, size=size, background=scene) as env:
         env.reset(start_angle)
         run = servo(planner, env, goal_img)
     figure = plan_figure(run["plans"], run["frames"], goal_img) if plan_out is not None else None
@@ -474,8 +502,18 @@ def evaluate_servo(
     sizes = {m.cfg.image_size for m, *_ in loaded}
     if len(sizes) > 1:
         raise ClaspError(f"the checkpoints take different image sizes: {sorted(sizes)}")
+    scenes = [held_out_scene(path) for _, _, path, _ in loaded]
+    if len({(a, None if s is None else repr(s.describe())) for a, s in scenes}) > 1:
+        raise ClaspError("the checkpoints were trained on different scenes (variants); evaluate them separately")
+    appearance, source = scenes[0]
     rng = np.random.default_rng(cfg.seed)
     setups = [episode_setup(rng, cfg, (low, high)) for _ in range(episodes)]
+    # Its own stream: the plain protocol's episodes stay the same with or without backgrounds.
+    backgrounds = (
+        np.random.default_rng([cfg.seed, 1]).integers(0, source.pool_size("test"), episodes)
+        if source is not None
+        else [None] * episodes
+    )
     random_u = rng.uniform(low, high, (episodes, cfg.steps)).sum(1)
     rows = [
         {"row": "Start Position", **_distance_stats([angular_distance(s, g) for s, g in setups])},
@@ -484,11 +522,13 @@ def evaluate_servo(
             **_distance_stats([angular_distance(s + u, g) for (s, g), u in zip(setups, random_u, strict=True)]),
         },
     ]
-    with Reacher(size=sizes.pop()) as env:
+    size = sizes.pop()
+    with Reacher(appearance, size=size) as env:
         for model, maps, path, doc in loaded:
             planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
             dist, ms = [], []
-            for start, goal in progress_iter(setups, checkpoint_name(path)):
+            for (start, goal), bg in progress_iter(list(zip(setups, backgrounds, strict=True)), checkpoint_name(path)):
+                env.set_background(None if bg is None else source.get("test", int(bg), size))
                 env.reset(goal)
                 goal_img = env.render()
                 env.reset(start)
@@ -510,6 +550,10 @@ def evaluate_servo(
     return {
         "episodes": episodes,
         "protocol": "start ~ U[0, 360); goal = start + T actions ~ U[range]; distance of the true final angle",
+        "scene": {
+            "arm": appearance.to_dict(),
+            "backgrounds": None if source is None else {**source.describe(), "pool": "test"},
+        },
         "cost": cost,
         "cem": asdict(cfg),
         "rows": rows,

@@ -25,24 +25,37 @@ def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray) -> np.nda
 
 
 def transplant_eval(
-    model: CLASP, split: Split, n: int = 100, steps: int = 10, seed: int = 0, method: str | None = None
+    model: CLASP,
+    split: Split,
+    n: int = 100,
+    steps: int = 10,
+    seed: int = 0,
+    method: str | None = None,
+    donor_split: Split | None = None,
 ) -> dict:
-    """Mean absolute angle error of transplants between different test sequences.
+    """Mean absolute angle error of transplants between different sequences of `split` (or from
+    donors of `donor_split`, e.g. the training arms, onto recipients of `split`).
 
     Target angle of output frame t: the recipient's true start angle plus the donor's true
     rotations up to t; the output's angle is read by the angle detector (`method`, default the
     split's own).
     """
-    steps = min(steps, split.frames.shape[1] - 1)
+    src = split if donor_split is None else donor_split
+    steps = min(steps, split.frames.shape[1] - 1, src.frames.shape[1] - 1)
     rng = np.random.default_rng(seed)
-    donors = rng.integers(0, len(split), n)
-    recipients = (donors + rng.integers(1, len(split), n)) % len(split)
+    donors = rng.integers(0, len(src), n)
+    # a recipient is never its own donor
+    if donor_split is None:
+        recipients = (donors + rng.integers(1, len(split), n)) % len(split)
+    else:
+        recipients = rng.integers(0, len(split), n)
     outs = []
     for lo in range(0, n, 50):
         d, r = donors[lo : lo + 50], recipients[lo : lo + 50]
-        outs.append(transplant(model, np.asarray(split.frames[d, : steps + 1]), np.asarray(split.frames[r, :1])))
+        donor_frames = np.stack([src.frames[i, : steps + 1] for i in d])
+        outs.append(transplant(model, donor_frames, np.stack([split.frames[i, :1] for i in r])))
     out = np.concatenate(outs)
     lengths = np.repeat(split.arm_length_px()[recipients], steps)
     detected = detect_angles(out.reshape(-1, *out.shape[2:]), method or split.detector, lengths).reshape(n, steps)
-    target = split.angles[recipients, :1] + np.cumsum(split.actions[donors, :steps], axis=1)
+    target = split.angles[recipients, :1] + np.cumsum(src.actions[donors, :steps], axis=1)
     return error_report(detected, target)

@@ -110,6 +110,12 @@ PRESETS: dict[str, dict] = {
         "model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256, **_OBJECTIVE},
         "train": {"lr": 2e-4, "steps": 60000, "lr_drop_step": 45000},
     },
+    # BAIR on a GPU (App. B: SAVP's generator for BAIR): SAVP's widths (ngf = 32, doubling per level)
+    # in our encoder/LSTM/decoder with skips, and the paper's one GPU-day of steps (README, BAIR).
+    "paper-bair": {
+        "model": {"widths": (32, 64, 128, 256), "lstm_hidden": 256, "skips": True, **_OBJECTIVE},
+        "train": {"lr": 2e-4, "steps": 200000, "lr_drop_step": 150000},
+    },
 }
 
 

@@ -171,6 +171,18 @@ def _square_resize(img: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA)
 
 
+def source_from_manifest(desc: dict) -> BackgroundSource:
+    """The source a dataset manifest describes (its `backgrounds` entry), to draw held-out scenes."""
+    kind = desc.get("source")
+    if kind == "procedural":
+        return ProceduralBackgrounds()
+    if kind == "cifar10":
+        return Cifar10Backgrounds(Path(desc["path"]))
+    if kind == "folder":
+        return FolderBackgrounds(Path(desc["folder"]))
+    raise ClaspError(f"unknown background source {kind!r} in the checkpoint's data manifest")
+
+
 def background_source(spec: str) -> BackgroundSource:
     """Parse `--backgrounds`: 'procedural', 'cifar10:PATH', or a folder path."""
     if spec == "procedural":
