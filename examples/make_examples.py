@@ -1,8 +1,12 @@
-"""Regenerate examples/: start.png, goal.png, recipient.png, donor.mp4 and labels.json.
+"""Regenerate examples/: start.png, goal.png, recipient.png, donor.mp4 and labels.json, and the
+variants' examples/backgrounds/ and examples/agents/ (donor.mp4, recipient.png, labels.json;
+backgrounds also start.png, goal.png and the goal's background.png for servo).
 
-All four are rendered by `clasp gen-data` (plain variant, seed 2026): the donor is a 10-step
+The plain four are rendered by `clasp gen-data` (plain variant, seed 2026): the donor is a 10-step
 test sequence, the recipient another sequence's first frame, and the goal lies 5 actions after
-the start (reachable within servo's T = 5 steps). Run: python examples/make_examples.py
+the start (reachable within servo's T = 5 steps). The variants' are rendered directly: held-out
+backgrounds (the test pool), and for agents a donor with a training arm shape driving the
+held-out arm. Run: python examples/make_examples.py
 """
 
 import json
@@ -12,7 +16,12 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from clasp_cli.data.labels import write_labels
+from clasp_cli.media import write_image, write_video
+from clasp_cli.sim.backgrounds import ProceduralBackgrounds
+from clasp_cli.sim.reacher import Appearance, Reacher
 
 HERE = Path(__file__).resolve().parent
 
@@ -61,6 +70,51 @@ def main() -> None:
         }
         note = "goal.png is 5 actions after start.png: " + ", ".join(f"{u:.2f}" for u in start["actions"][:5])
         write_labels(HERE / "labels.json", labels, 64, note=note)
+    variant_examples()
+
+
+def _render(env: Reacher, start: float, actions: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    env.reset(start)
+    frames, angles = [env.render()], [env.angle]
+    for u in actions:
+        angles.append(env.step(float(u)))
+        frames.append(env.render())
+    return np.stack(frames), [round(a, 4) for a in angles]
+
+
+def variant_examples() -> None:
+    rng = np.random.default_rng(2026)
+    pool = ProceduralBackgrounds()
+    donor_u, start_u = rng.uniform(0, 40, 10), rng.uniform(0, 40, 5)
+    starts = rng.uniform(0, 360, 3)
+    for variant, donor_look, donor_bg, recipient_bg in (
+        ("backgrounds", Appearance(), 11, 42),
+        ("agents", Appearance(0.6, 0.11), None, None),  # a training arm (0.6 long, 0.11 half-wide)
+    ):
+        folder = HERE / variant
+        folder.mkdir(exist_ok=True)
+        labels = {}
+        with Reacher(donor_look, background=None if donor_bg is None else pool.get("test", donor_bg, 64)) as env:
+            frames, angles = _render(env, starts[0], donor_u)
+        write_video(folder / "donor.mp4", frames)
+        labels["donor.mp4"] = {
+            "angles": angles,
+            "actions": np.round(donor_u, 4).tolist(),
+            "arm_length_px": round(donor_look.length_px(64), 4),
+        }
+        scene = None if recipient_bg is None else pool.get("test", recipient_bg, 64)
+        with Reacher(Appearance(), background=scene) as env:
+            frames, angles = _render(env, starts[1], [])
+            write_image(folder / "recipient.png", frames[0])
+            labels["recipient.png"] = {"angles": angles, "arm_length_px": round(Appearance().length_px(64), 4)}
+            if scene is not None:
+                frames, angles = _render(env, starts[2], start_u)
+                write_image(folder / "start.png", frames[0])
+                write_image(folder / "goal.png", frames[-1])
+                write_image(folder / "background.png", scene)
+                labels["start.png"] = {"angles": angles[:1]}
+                labels["goal.png"] = {"angles": angles[-1:], "actions_from_start": np.round(start_u, 4).tolist()}
+        write_labels(folder / "labels.json", labels, 64, note=f"{variant} variant: held-out scene")
 
 
 if __name__ == "__main__":

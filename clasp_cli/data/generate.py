@@ -11,6 +11,8 @@ import multiprocessing as mp
 import os
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,8 +135,10 @@ def _render_chunk(task: tuple[str, int, int]) -> int:
     return (hi - lo) * cfg.seq_len
 
 
-def prepare_out(out: Path, overwrite: bool) -> Path:
-    """Check that `out` may be written and return a fresh temporary folder beside it."""
+@contextmanager
+def staged_out(out: Path, overwrite: bool) -> Iterator[Path]:
+    """A fresh temporary folder beside `out` to build a dataset in; it becomes `out` when the block
+    completes, and is removed if it fails, so `out` is never half-written."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ClaspError(f"--out {out} exists and is not a folder")
@@ -150,7 +154,14 @@ def prepare_out(out: Path, overwrite: bool) -> Path:
         tmp.mkdir()
     except OSError as e:
         raise ClaspError(f"--out {out} is not writable ({e.strerror})") from None
-    return tmp
+    try:
+        yield tmp
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def generate(
@@ -162,8 +173,7 @@ def generate(
         raise ClaspError(f"--preview must be >= 0, got {preview}")
     workers = workers or min(os.cpu_count() or 1, 8)
     source = background_source(cfg.backgrounds) if cfg.variant == "backgrounds" else None
-    tmp = prepare_out(out, overwrite)
-    try:
+    with staged_out(out, overwrite) as tmp:
         for split in SPLITS:
             (tmp / split).mkdir()
             for key, (shape, dtype) in array_shapes(cfg.count(split), cfg.seq_len, cfg.size).items():
@@ -204,12 +214,6 @@ def generate(
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         if preview:
             write_preview(ReacherDataset(tmp), tmp / "preview", preview)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return {
         "out": str(out),
         "manifest": manifest,
@@ -225,15 +229,8 @@ def generate_bair_synthetic(out: Path, n_train: int, n_test: int, seed: int = 0,
     the BAIR pipeline without the 30 GB download; written under a temporary name, then renamed."""
     if n_train <= 0 or n_test <= 0:
         raise ClaspError(f"--train and --test must be > 0 (got {n_train} and {n_test})")
-    tmp = prepare_out(out, overwrite)
-    try:
+    with staged_out(out, overwrite) as tmp:
         counts = write_synthetic(tmp, n_train, n_test, seed=seed)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return {"out": str(out), "dataset": "bair (synthetic)", "counts": counts}
 
 
