@@ -362,7 +362,7 @@ def evaluate_predict(
         "sequences": n,
         "conditioning_frames": n_cond,
         "predicted_frames": n_future,
-        "detector": "edges",
+        "detector": task.method,
         "rows": rows,
         "markdown": markdown_table(rows),
     }
@@ -550,6 +550,7 @@ def evaluate_servo(
     return {
         "episodes": episodes,
         "protocol": "start ~ U[0, 360); goal = start + T actions ~ U[range]; distance of the true final angle",
+        "measured_by": "the simulator's true angle (no detector)",
         "scene": {
             "arm": appearance.to_dict(),
             "backgrounds": None if source is None else {**source.describe(), "pool": "test"},

@@ -36,6 +36,7 @@ FRAMES = 30
 SIZE = 64
 SPLITS = ("train", "test")
 IMAGE_KEY = "{}/image_aux1/encoded"
+MAIN_IMAGE_KEY = "{}/image_main/encoded"  # the archive's second camera; not used (as in the paper)
 ACTION_KEY = "{}/action"
 STATE_KEY = "{}/endeffector_pos"
 
@@ -212,7 +213,9 @@ def synthetic_trajectory(rng: np.random.Generator) -> bytes:
     features: dict[str, bytes | np.ndarray] = {}
     for i in range(FRAMES):
         move = rng.uniform(-0.08, 0.08, 2)
-        features[IMAGE_KEY.format(i)] = _render(pos, objects, rng).tobytes()
+        img = _render(pos, objects, rng)
+        features[IMAGE_KEY.format(i)] = img.tobytes()
+        features[MAIN_IMAGE_KEY.format(i)] = np.ascontiguousarray(img[::-1]).tobytes()
         features[ACTION_KEY.format(i)] = np.array([*move, 0.0, 0.0], np.float32)
         features[STATE_KEY.format(i)] = pos.astype(np.float32)
         pos = np.array([*np.clip(pos[:2] + move, -0.9, 0.9), pos[2]])
