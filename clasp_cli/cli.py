@@ -179,6 +179,10 @@ def train_cmd(
     threads: Annotated[int, typer.Option(help="CPU threads (0: torch's default).")] = 0,
     eval_every: Annotated[Optional[int], typer.Option(help="Steps between latent/transplant evaluations.")] = None,
     resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last checkpoint.")] = False,
+    init: Annotated[
+        Optional[str],
+        typer.Option(help="Warm-start a new run from this checkpoint's weights (folder or packaged name; README)."),
+    ] = None,
 ) -> None:
     """Train the CLASP video model (or its baseline) on unlabeled video."""
     from clasp_cli.data.dataset import open_dataset
@@ -239,6 +243,7 @@ def train_cmd(
             preset_name=preset,
             lr_override=lr_override,
             dataset=dataset,
+            init=init,
         ),
         None,
     )

@@ -24,10 +24,11 @@ from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import latent_report, to_tensor
 from clasp_cli.media import write_video
-from clasp_cli.model.checkpoint import build_model, load_trainer_state, load_weights, save_checkpoint
+from clasp_cli.model.checkpoint import build_model, load_trainer_state, load_weights, save_checkpoint, warm_start
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
 from clasp_cli.model.forward_inverse import ForwardInverse
+from clasp_cli.packaged import resolve_checkpoint
 from clasp_cli.predict import prediction_error
 from clasp_cli.progress import progress_bar
 from clasp_cli.transplant import transplant_eval
@@ -112,11 +113,13 @@ def train(
     preset_name: str = "",
     lr_override: float | None = None,
     dataset: str = "reacher",
+    init: Path | None = None,
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics.
 
     On resume the saved configuration is used, with `train_cfg.steps` as the new target and
-    `lr_override`, if given, as the learning rate from here on.
+    `lr_override`, if given, as the learning rate from here on. `init`: a checkpoint to warm-start
+    a new run from (model.checkpoint.warm_start).
     """
     rank, world = _dist_info()
     if world > 1 and not dist.is_initialized():
@@ -145,7 +148,10 @@ def train(
     random.seed(train_cfg.seed + rank)
     if train_cfg.labeled and not model_cfg.labeled:
         raise ClaspError("--labeled applies to the labeled baselines; CLASP trains on unlabeled video")
-    model = build_model(model_cfg).to(dev)
+    model = build_model(model_cfg)
+    if init is not None and not resume:
+        warm = warm_start(model, resolve_checkpoint(init))
+    model = model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
     sampler = BatchSampler(
         ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world, train_cfg.labeled
@@ -165,6 +171,7 @@ def train(
         "train": train_cfg.to_dict(),
         "preset": preset_name,
         "data": ds.describe(),
+        **({"init": warm} if init is not None and not resume else {}),
     }
     is_main = rank == 0
     if is_main:

@@ -175,3 +175,33 @@ def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_pat
     assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG
     steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]  # only rank 0 writes
+
+
+def test_warm_start_adds_skips_that_change_nothing_at_first(
+    tiny_checkpoint: Path, tiny_plain: Path, tmp_path: Path
+) -> None:
+    from clasp_cli.data.dataset import ReacherDataset
+    from clasp_cli.eval.latent import to_tensor
+    from clasp_cli.model.checkpoint import build_model, warm_start
+
+    old, doc = load_model(tiny_checkpoint)
+    new = build_model(ModelConfig.from_dict({**doc["model"], "skips": True}))
+    info = warm_start(new, tiny_checkpoint)
+    assert len(info["widened"]) == len(TINY["widths"]) and info["initialised"] == []
+    x = to_tensor(ReacherDataset(tiny_plain).split("test").frames[:2, :5])
+    with torch.no_grad():
+        z = old.posterior_means(x)[:, 1:]
+        torch.testing.assert_close(new.eval().generate(x[:, :2], z), old.generate(x[:, :2], z))
+    # a run started from it records where it came from
+    train(
+        tiny_plain,
+        tmp_path / "w",
+        ModelConfig(**TINY, skips=True),
+        TrainConfig(steps=1, batch_size=2),
+        show_progress=False,
+        init=tiny_checkpoint,
+    )
+    saved = json.loads((tmp_path / "w" / "last" / "config.json").read_text())
+    assert saved["init"]["from"] == str(tiny_checkpoint) and saved["init"]["copied"] > 0
+    with pytest.raises(ClaspError, match="no weight of that checkpoint fits"):
+        warm_start(torch.nn.Linear(2, 2), tiny_checkpoint)

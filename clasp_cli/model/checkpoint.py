@@ -105,6 +105,32 @@ def load_weights(model: torch.nn.Module, path: Path) -> None:
         raise ClaspError(f"checkpoint {path} does not match its config ({str(e).splitlines()[0]})") from None
 
 
+@torch.no_grad()
+def warm_start(model: torch.nn.Module, path: Path) -> dict:
+    """Start `model` from another checkpoint's weights (a curriculum, e.g. the plain reacher's model
+    for the backgrounds variant). Tensors of equal shape are copied; a decoder layer that has gained
+    skip inputs (more input channels, concatenated after its own) gets the old weights for its own
+    channels and zeros for the skips, so the model starts out computing exactly what the old one did.
+    Returns what was copied, widened and left at its initialisation."""
+    src = load_file(str(Path(path) / "model.safetensors"))
+    state = model.state_dict()
+    copied, widened, fresh = [], [], []
+    for name, t in state.items():
+        s = src.get(name)
+        if s is not None and s.shape == t.shape:
+            t.copy_(s)
+            copied.append(name)
+        elif s is not None and s.dim() == 4 and s.shape[1:] == t.shape[1:] and s.shape[0] < t.shape[0]:
+            t.zero_()
+            t[: s.shape[0]] = s  # ConvTranspose2d weights are (in, out, k, k): the skips are the extra inputs
+            widened.append(name)
+        else:
+            fresh.append(name)
+    if not copied:
+        raise ClaspError(f"--init {path}: no weight of that checkpoint fits this model")
+    return {"from": str(path), "copied": len(copied), "widened": widened, "initialised": fresh}
+
+
 def build_model(cfg: ModelConfig) -> CLASP | ForwardInverse:
     """The model a configuration describes: a CLASP video model (any variant) or Agrawal's baseline."""
     return ForwardInverse(cfg) if cfg.forward_inverse else CLASP(cfg)
