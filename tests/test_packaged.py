@@ -17,11 +17,21 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("name", ["reacher-clasp", "reacher-baseline", "reacher-supervised", "reacher-agrawal"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "reacher-clasp",
+        "reacher-baseline",
+        "reacher-supervised",
+        "reacher-agrawal",
+        "reacher-backgrounds-clasp",
+        "reacher-agents-clasp",
+    ],
+)
 def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
     path = resolve_checkpoint(name)
     model, doc = load_model(path)
-    assert model.cfg.composable == (name == "reacher-clasp") or model.cfg.labeled
+    assert model.cfg.composable == name.endswith("clasp") or model.cfg.labeled
     assert model.cfg.supervised == (name == "reacher-supervised")
     assert model.cfg.forward_inverse == (name == "reacher-agrawal")
     metrics = json.loads((path / "metrics.json").read_text())
@@ -76,3 +86,39 @@ def test_default_transplant_follows_the_donor(tmp_path: Path) -> None:
     got = np.array(doc["angles"][1:], dtype=float)
     err = np.abs(angle_diff(got, target))
     assert np.nanmean(err[:5]) < 5.0, err
+
+
+@pytest.mark.parametrize("variant", ["backgrounds", "agents"])
+def test_variant_transplant_follows_a_donor_of_another_scene(variant: str, tmp_path: Path) -> None:
+    """Fig. 11: a donor on another background (or with another arm shape) drives the recipient."""
+    folder = EXAMPLES / variant
+    labels = json.loads((folder / "labels.json").read_text())["items"]
+    res = runner.invoke(
+        app,
+        [
+            "transplant",
+            str(folder / "donor.mp4"),
+            str(folder / "recipient.png"),
+            "--checkpoint",
+            f"reacher-{variant}-clasp",
+            "--out",
+            str(tmp_path / "t.mp4"),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["detector"] == ("color" if variant == "backgrounds" else "edges")
+    target = labels["recipient.png"]["angles"][0] + np.cumsum(labels["donor.mp4"]["actions"])
+    err = np.abs(angle_diff(np.array(doc["angles"][1:], dtype=float), target))
+    assert np.nanmean(err[:5]) < 5.0, err
+
+
+def test_servo_on_a_textured_background_reaches_the_goal(tmp_path: Path) -> None:
+    folder = EXAMPLES / "backgrounds"
+    labels = json.loads((folder / "labels.json").read_text())["items"]
+    args = ["servo", "--goal", str(folder / "goal.png"), "--start", str(folder / "start.png")]
+    args += ["--background", str(folder / "background.png"), "--checkpoint", "reacher-backgrounds-clasp"]
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "s.mp4")])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert abs(angle_diff(doc["final_angle"], labels["goal.png"]["angles"][0])) < 5.0
