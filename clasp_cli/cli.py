@@ -158,6 +158,9 @@ def train_cmd(
         Optional[float], typer.Option(help="KL weight on the composed latent ν (default: the preset's).")
     ] = None,
     independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
+    beta_warmup: Annotated[
+        Optional[int], typer.Option(help="Steps over which β_z rises from 0 (default: the preset's, 0).")
+    ] = None,
     comp_prefix: Annotated[
         Optional[bool], typer.Option(help="Compose latents from the sequence start (see README).")
     ] = None,
@@ -203,6 +206,7 @@ def train_cmd(
         ("beta_nu", beta_nu),
         ("independence", independence),
         ("independence_warmup", independence_warmup),
+        ("beta_warmup", beta_warmup),
         ("comp_prefix", comp_prefix),
         ("comp_indicator", comp_indicator),
         ("teacher_posterior", teacher_posterior),

@@ -109,3 +109,12 @@ def test_supervised_model_learns_from_actions_and_needs_them() -> None:
     a = m.generate(x[:, :2], m.embed_actions(u[:, 1:]), m.embed_actions(u[:, :1]))
     b = m.generate(x[:, :2], m.embed_actions(u[:, 1:] + 20), m.embed_actions(u[:, :1]))
     assert a.shape == (2, 3, 3, 64, 64) and (a - b).abs().max() > 0  # the action changes the prediction
+
+
+def test_beta_warmup_ramps_the_kl_weight_from_zero() -> None:
+    m = CLASP(ModelConfig(**TINY, composable=False, beta_z=1.0, beta_warmup=100)).eval()
+    x = frames()
+    for step, weight in ((0, 0.0), (50, 0.5), (100, 1.0), (400, 1.0)):
+        torch.manual_seed(0)
+        loss, logs = m.loss(x, step=step, n_cond=2)
+        assert loss.item() == pytest.approx(logs["rec"] + weight * logs["kl_z"], rel=1e-5)

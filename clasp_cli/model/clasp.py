@@ -179,7 +179,8 @@ class CLASP(nn.Module):
         sq = 0.5 * (x_hat - torch.cat(targets, dim=1)).pow(2).flatten(2).sum(-1)  # (B, N)
         rec = sq[:, : t - 1].mean()
         kl_z = kl_std_normal(mu, logvar).mean()
-        loss = rec + cfg.beta_z * kl_z
+        beta = cfg.beta_z * (min(step / cfg.beta_warmup, 1.0) if cfg.beta_warmup else 1.0)
+        loss = rec + beta * kl_z
         logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": (2 * rec / frames[0, 0].numel()).item()}
         if n_groups:
             rec_comp = sq[:, t - 1 :].mean()

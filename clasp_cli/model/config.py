@@ -38,6 +38,10 @@ class ModelConfig:
     comp_indicator: bool = True
     beta_z: float = 1e-2
     beta_nu: float = 1e-8
+    # β_z rises linearly from 0 over this many steps (0: constant). Where the decoder must first learn
+    # to draw the arm over a texture, a bottleneck at full strength from step 0 leaves z unused
+    # (README, varied backgrounds); free early, z gets used, and the full β_z then makes it minimal.
+    beta_warmup: int = 0
     # Weight of the penalty on how much of z can be predicted from the previous frame alone.
     # An action is independent of the state it is applied in; the next pose is not.
     independence: float = 0.0
