@@ -175,7 +175,10 @@ def train_cmd(
     ] = None,
     skips: Annotated[
         Optional[bool],
-        typer.Option(help="Decoder skip connections from frame 0 (default: on for the backgrounds variant only)."),
+        typer.Option(help="Decoder skip connections (default: on for textured scenes: backgrounds, BAIR)."),
+    ] = None,
+    skip_source: Annotated[
+        Optional[str], typer.Option(help="Skips from the first frame, or the median of the conditioning frames.")
     ] = None,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
@@ -207,12 +210,15 @@ def train_cmd(
         ("independence", independence),
         ("independence_warmup", independence_warmup),
         ("beta_warmup", beta_warmup),
+        ("skip_source", skip_source),
         ("comp_prefix", comp_prefix),
         ("comp_indicator", comp_indicator),
         ("teacher_posterior", teacher_posterior),
     ]:
         if value is not None:
             setattr(mcfg, name, value)
+    if mcfg.skip_source not in ("first", "median"):
+        raise ClaspError(f"--skip-source must be first or median, got {mcfg.skip_source!r}")
     variant = open_dataset(data, dataset).variant
     if variant == "bair" and mcfg.labeled:
         raise ClaspError(f"--model {model} trains on the reacher's angle labels; on BAIR train clasp or baseline")

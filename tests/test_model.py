@@ -118,3 +118,19 @@ def test_beta_warmup_ramps_the_kl_weight_from_zero() -> None:
         torch.manual_seed(0)
         loss, logs = m.loss(x, step=step, n_cond=2)
         assert loss.item() == pytest.approx(logs["rec"] + weight * logs["kl_z"], rel=1e-5)
+
+
+def test_median_skips_come_from_the_conditioning_frames_median() -> None:
+    m = CLASP(ModelConfig(**TINY, skips=True, skip_source="median")).eval()
+    x = frames(2, 5)
+    with torch.no_grad():
+        _, skips = m.encode(x, n_cond=3)
+        want = m.encoder(x[:, :3].median(dim=1).values)[1]
+        for got, ref in zip(skips, want, strict=True):
+            torch.testing.assert_close(got, ref)
+        # the frames after the conditioning ones do not change the skips
+        y = x.clone()
+        y[:, 3:] = 0.0
+        assert all(torch.equal(a, b) for a, b in zip(m.encode(y, n_cond=3)[1], skips, strict=True))
+    loss, _ = m.train().loss(x, n_cond=3)
+    loss.backward()

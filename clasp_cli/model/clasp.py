@@ -56,15 +56,20 @@ class CLASP(nn.Module):
 
     # --- pieces -------------------------------------------------------------------------------
 
-    def encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """All frames in one batched call: g (B, T, g_dim) and skip features of frame 0."""
+    def encode(self, frames: torch.Tensor, n_cond: int | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """All frames in one batched call: g (B, T, g_dim) and the skip features (of frame 0, or of
+        the median of the first `n_cond` frames, the conditioning ones; default all)."""
         b, t = frames.shape[:2]
         g, feats = self.encoder(frames.flatten(0, 1))
-        first = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats] if self.cfg.skips else None
-        return g.view(b, t, -1), first
+        skips = None
+        if self.cfg.skips and self.cfg.skip_source == "median":
+            skips = self.encoder(frames[:, : n_cond or t].median(dim=1).values)[1]
+        elif self.cfg.skips:
+            skips = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats]
+        return g.view(b, t, -1), skips
 
     def decode(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None) -> torch.Tensor:
-        """Decode (B, N, g_dim) in one call; skips (from frame 0) are shared over N."""
+        """Decode (B, N, g_dim) in one call; the skips are shared over N."""
         b, n = g.shape[:2]
         feats = None
         if skip_feats is not None:
@@ -123,7 +128,7 @@ class CLASP(nn.Module):
         self, frames: torch.Tensor, actions: torch.Tensor, n_cond: int
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """The supervised model's objective: reconstruction of every frame from the true actions."""
-        g, skips = self.encode(frames)
+        g, skips = self.encode(frames, n_cond)
         x_hat = self.decode(self.unroll(g[:, :n_cond], self.embed_actions(actions)), skips)
         rec = 0.5 * (x_hat - frames[:, 1:]).pow(2).flatten(2).sum(-1).mean()
         logs = {"rec": rec.item(), "kl_z": 0.0, "mse_px": (2 * rec / frames[0, 0].numel()).item(), "loss": rec.item()}
@@ -146,7 +151,7 @@ class CLASP(nn.Module):
             if actions is None:
                 raise ValueError("the supervised model trains on action labels")
             return self.supervised_loss(frames, actions, n_cond)
-        g, skips = self.encode(frames)
+        g, skips = self.encode(frames, n_cond)
         mu, logvar = self.infer(g)
         z = sample(mu, logvar)
         z_gen = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1) if cfg.teacher_posterior else z

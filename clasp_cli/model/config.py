@@ -50,7 +50,11 @@ class ModelConfig:
     # the generator but send no gradient into q(z): a pose hint in z that corrects the rollout's
     # drift then earns nothing, and z is shaped by the teacher-forced steps and composition only.
     teacher_posterior: bool = False
-    skips: bool = False  # decoder skip connections from the first frame (static backgrounds)
+    skips: bool = False  # decoder skip connections (static backgrounds)
+    # Where the skips come from: "first", the first frame (SVG's choice of a conditioning frame), or
+    # "median", the pixel-wise median of the conditioning frames: the static scene with the moving arm
+    # mostly gone, so the arm itself must come through g and z (README, varied backgrounds).
+    skip_source: str = "first"
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
     random_cond: bool = True  # draw K from 1..n_cond per batch, so one start frame works too
