@@ -177,6 +177,9 @@ def train_cmd(
         Optional[bool],
         typer.Option(help="Decoder skip connections (default: on for textured scenes: backgrounds, BAIR)."),
     ] = None,
+    motion_weight: Annotated[
+        Optional[float], typer.Option(help="Extra reconstruction weight on pixels that move (default 0; README).")
+    ] = None,
     skip_source: Annotated[
         Optional[str], typer.Option(help="Skips from the first frame, or the median of the conditioning frames.")
     ] = None,
@@ -211,6 +214,7 @@ def train_cmd(
         ("independence_warmup", independence_warmup),
         ("beta_warmup", beta_warmup),
         ("skip_source", skip_source),
+        ("motion_weight", motion_weight),
         ("comp_prefix", comp_prefix),
         ("comp_indicator", comp_indicator),
         ("teacher_posterior", teacher_posterior),

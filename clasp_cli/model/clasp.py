@@ -156,7 +156,7 @@ class CLASP(nn.Module):
         z = sample(mu, logvar)
         z_gen = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1) if cfg.teacher_posterior else z
         g_pred = self.unroll(g[:, :n_cond], z_gen)
-        targets = [frames[:, 1:]]
+        targets, refs = [frames[:, 1:]], [frames[:, :-1]]
         preds = [g_pred]
         n_groups = (t - 1) // cfg.comp_len if cfg.composable else 0
         if n_groups:
@@ -171,6 +171,7 @@ class CLASP(nn.Module):
                 nu = torch.stack(nus, dim=1).flatten(0, 1)[:, None]
                 g0 = g[:, :1].expand(-1, n_groups, -1).flatten(0, 1)[:, None]
                 g_comp = self.unroll(g0, nu, indicator=flag).view(b, n_groups, -1)
+                refs.append(frames[:, :1].expand(-1, n_groups, -1, -1, -1))
             else:
                 for j in range(n_groups):
                     nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
@@ -178,15 +179,22 @@ class CLASP(nn.Module):
                     kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
                 # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
                 g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=flag)
+                refs.append(frames[:, 0 : n_groups * c : c])
             preds.append(g_comp)
             targets.append(frames[:, c : (n_groups + 1) * c : c])
         x_hat = self.decode(torch.cat(preds, dim=1), skips)
-        sq = 0.5 * (x_hat - torch.cat(targets, dim=1)).pow(2).flatten(2).sum(-1)  # (B, N)
+        target = torch.cat(targets, dim=1)
+        err = 0.5 * (x_hat - target).pow(2)
+        mse_px = 2 * err[:, : t - 1].mean()  # unweighted, comparable across runs
+        if cfg.motion_weight:
+            moved = (target - torch.cat(refs, dim=1)).abs().amax(dim=2, keepdim=True)
+            err = err * (1.0 + cfg.motion_weight * moved)
+        sq = err.flatten(2).sum(-1)  # (B, N)
         rec = sq[:, : t - 1].mean()
         kl_z = kl_std_normal(mu, logvar).mean()
         beta = cfg.beta_z * (min(step / cfg.beta_warmup, 1.0) if cfg.beta_warmup else 1.0)
         loss = rec + beta * kl_z
-        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": (2 * rec / frames[0, 0].numel()).item()}
+        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": mse_px.item()}
         if n_groups:
             rec_comp = sq[:, t - 1 :].mean()
             kl_nu = kl_nu / n_groups

@@ -42,6 +42,10 @@ class ModelConfig:
     # to draw the arm over a texture, a bottleneck at full strength from step 0 leaves z unused
     # (README, varied backgrounds); free early, z gets used, and the full β_z then makes it minimal.
     beta_warmup: int = 0
+    # Reconstruction weight 1 + motion_weight·|x_t − x_ref| per pixel (x_ref: the frame the prediction
+    # starts from). 0: the paper's plain likelihood. On a textured scene the moving arm is a few
+    # percent of the pixels; weighting the pixels that change makes its error, and so z, count.
+    motion_weight: float = 0.0
     # Weight of the penalty on how much of z can be predicted from the previous frame alone.
     # An action is independent of the state it is applied in; the next pose is not.
     independence: float = 0.0
