@@ -1,10 +1,12 @@
 """Package a variant's CLASP checkpoint and measure its rows of Tables 1–4 and its transplants.
 
 python scripts/package_variants.py --variant backgrounds --run RUN --data DATA --maps MAPS_DIR \
-    --command-data "clasp gen-data ..." --command-train "clasp train ..."
+    [--map-data LABELED] --command-data "clasp gen-data ..." --command-train "clasp train ..."
 
 - copies RUN/last into checkpoints/reacher-VARIANT-clasp (no optimizer state) and fits its
   100-sequence map in place; fits 1,000- and 10,000-sequence maps into MAPS_DIR (not shipped);
+  the maps are fit on LABELED's training split (default DATA): for agents, labeled sequences of the
+  agent the model is tested on (the paper, App. G.2), i.e. the plain reacher's held-out arm;
 - Table 1 (`clasp predict --data DATA --sequences 1000`) and Table 2 (`clasp servo --episodes 200`,
   the held-out scene of the variant) for the three label counts;
 - transplants (`clasp transplant --data DATA --sequences 200`): test donors onto test recipients
@@ -27,20 +29,20 @@ def main() -> None:
     ap.add_argument("--run", type=Path, required=True, help="run folder of the CLASP model trained on DATA")
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--maps", type=Path, required=True, help="folder for the 1,000/10,000-sequence map copies")
+    ap.add_argument("--map-data", type=Path, default=None, help="labeled sequences the maps are fit on")
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
     name = f"reacher-{args.variant}-clasp"
     path = CKPTS / name
     info = copy_run(args.run, name, args.data)
-    fits = {100: clasp("fit-map", "--checkpoint", str(path), "--data", str(args.data), "--labeled", "100")}
+    labeled = str(args.map_data or args.data)
+    fits = {100: clasp("fit-map", "--checkpoint", str(path), "--data", labeled, "--labeled", "100")}
     mapped = {100: str(path)}
     args.maps.mkdir(parents=True, exist_ok=True)
     for n in LABELS[1:]:
         out = args.maps / f"{args.variant}-{n}"
-        fits[n] = clasp(
-            "fit-map", "--checkpoint", str(path), "--data", str(args.data), "--labeled", str(n), "--out", str(out)
-        )
+        fits[n] = clasp("fit-map", "--checkpoint", str(path), "--data", labeled, "--labeled", str(n), "--out", str(out))
         mapped[n] = str(out)
     ckpts = [a for n in LABELS for a in ("--checkpoint", mapped[n])]
     data = str(args.data)
@@ -59,13 +61,14 @@ def main() -> None:
         "checkpoint": name,
         "variant": args.variant,
         **info,
-        "map": {k: fits[100][k] for k in ("labeled", "heldout", "train_errors", "seconds")},
+        "map": {k: fits[100][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")},
         "maps_by_labels": {str(n): {"heldout": fits[n]["heldout"], "seconds": fits[n]["seconds"]} for n in LABELS},
         **results,
         "commands": {
             "data": args.command_data,
             "train": args.command_train,
-            "fit_map": f"clasp fit-map --checkpoint checkpoints/{name} --data DATA --labeled N [--out MAPS/N]",
+            "fit_map": f"clasp fit-map --checkpoint checkpoints/{name} --data {'LABELED' if args.map_data else 'DATA'} "
+            "--labeled N [--out MAPS/N]",
             "prediction": "clasp predict --data DATA --sequences 1000 --checkpoint CKPT_100 --checkpoint CKPT_1000 "
             "--checkpoint CKPT_10000",
             "servo": "clasp servo --episodes 200 --checkpoint CKPT_100 --checkpoint CKPT_1000 --checkpoint CKPT_10000",
