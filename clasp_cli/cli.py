@@ -153,6 +153,9 @@ def train_cmd(
     steps: Annotated[Optional[int], typer.Option(help="Training steps (default: the preset's).")] = None,
     batch_size: Annotated[Optional[int], typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[Optional[float], typer.Option(help="Adam learning rate (default: the preset's).")] = None,
+    lr_drop_step: Annotated[
+        Optional[int], typer.Option(help="Step from which the learning rate is 0.2× (default: the preset's).")
+    ] = None,
     beta_z: Annotated[Optional[float], typer.Option(help="KL weight on z (default: the preset's).")] = None,
     beta_nu: Annotated[
         Optional[float], typer.Option(help="KL weight on the composed latent ν (default: the preset's).")
@@ -237,6 +240,7 @@ def train_cmd(
         ("steps", steps),
         ("batch_size", batch_size),
         ("lr", lr),
+        ("lr_drop_step", lr_drop_step),
         ("eval_every", eval_every),
         ("labeled", labeled),
     ]:

@@ -127,6 +127,15 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
         "baseline",
         "--lr",
         "0.001",
+        "--lr-drop-step",
+        "60",
+        "--beta-warmup",
+        "9",
+        "--motion-weight",
+        "2.5",
+        "--skips",
+        "--skip-source",
+        "median",
         "--eval-every",
         "100",
     )
@@ -136,7 +145,8 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     assert (m["beta_z"], m["beta_nu"], m["independence"], m["independence_warmup"]) == (0.5, 0.25, 3.0, 7)
     assert m["comp_prefix"] is True and m["comp_indicator"] is False and m["composable"] is False
     assert m["teacher_posterior"] is True
-    assert (t["steps"], t["batch_size"], t["lr"]) == (1, 2, 0.001)
+    assert (t["steps"], t["batch_size"], t["lr"], t["lr_drop_step"]) == (1, 2, 0.001, 60)
+    assert (m["beta_warmup"], m["motion_weight"], m["skips"], m["skip_source"]) == (9, 2.5, True, "median")
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r2"), "--model", "svg"), "unknown model")
     one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"), "must be > 0")
