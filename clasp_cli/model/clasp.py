@@ -185,7 +185,7 @@ class CLASP(nn.Module):
         x_hat = self.decode(torch.cat(preds, dim=1), skips)
         target = torch.cat(targets, dim=1)
         err = 0.5 * (x_hat - target).pow(2)
-        mse_px = 2 * err[:, : t - 1].mean()  # unweighted, comparable across runs
+        mse_px = 2 * err[:, : t - 1].mean() if cfg.motion_weight else None  # unweighted, as without it
         if cfg.motion_weight:
             moved = (target - torch.cat(refs, dim=1)).abs().amax(dim=2, keepdim=True)
             err = err * (1.0 + cfg.motion_weight * moved)
@@ -194,6 +194,8 @@ class CLASP(nn.Module):
         kl_z = kl_std_normal(mu, logvar).mean()
         beta = cfg.beta_z * (min(step / cfg.beta_warmup, 1.0) if cfg.beta_warmup else 1.0)
         loss = rec + beta * kl_z
+        if mse_px is None:
+            mse_px = 2 * rec / frames[0, 0].numel()
         logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": mse_px.item()}
         if n_groups:
             rec_comp = sq[:, t - 1 :].mean()
