@@ -41,7 +41,14 @@ class BatchSampler:
     """
 
     def __init__(
-        self, split: Split, length: int, batch: int, seed: int, rank: int = 0, world: int = 1, limit: int = 0
+        self,
+        split: Split | BairSplit,
+        length: int,
+        batch: int,
+        seed: int,
+        rank: int = 0,
+        world: int = 1,
+        limit: int = 0,
     ) -> None:
         if split.frames.shape[1] < length:
             raise ClaspError(f"sequences have {split.frames.shape[1]} frames; the model trains on {length}")
@@ -274,7 +281,7 @@ def inverse_error(model: ForwardInverse, test: Split, n: int = 100) -> float:
 
 
 @torch.no_grad()
-def write_samples(model: CLASP, split: Split, folder: Path, step: int, n: int = 6) -> None:
+def write_samples(model: CLASP, split: Split | BairSplit, folder: Path, step: int, n: int = 6) -> None:
     """GIFs (paper Fig. 8): ground truth | posterior reconstruction | prior samples, per row
     (the supervised model: ground truth | prediction from the true actions)."""
     model.eval()
