@@ -72,12 +72,12 @@ def relative_errors(truth: np.ndarray, pred: np.ndarray) -> np.ndarray:
 def endeffector_table(path: Path) -> dict:
     """Table 1's BAIR column from an annotation file: one row per annotated model."""
     ann = read_annotations(path)
-    names = sorted({r for rows in ann.values() for r in rows if r != "truth"})
+    names = sorted({r for seq in ann.values() for r in seq if r != "truth"})
     if not names:
         raise ClaspError(f"annotations {path}: no model rows beside the truth")
     rows = []
     for name in names:
-        errs = [relative_errors(rows["truth"], rows[name]) for rows in ann.values() if name in rows]
+        errs = [relative_errors(seq["truth"], seq[name]) for seq in ann.values() if name in seq]
         e = np.concatenate(errs)
         e = e[~np.isnan(e)]
         if not e.size:
