@@ -1,27 +1,114 @@
-"""The `clasp` command line: parse, validate, call the library, print JSON. No maths here."""
+"""The `clasp` command line: parse, check every number, call the library, print JSON. No maths here."""
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import wraps
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
+from typer.core import TyperGroup
 
 from clasp_cli import __version__
-from clasp_cli.errors import ClaspError
-from clasp_cli.media import atomic_path
+from clasp_cli.errors import ClaspError, Interrupted
+from clasp_cli.files import atomic_path
+
+
+class OneLineErrors(TyperGroup):
+    """Click's own refusals (a missing option, a word where a number goes) as one stderr line and
+    exit code 2, like clasp's: no usage block, no box."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except typer.TyperException as e:  # click's usage errors, as typer vendors them
+            ctx = getattr(e, "ctx", None)
+            where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+            typer.echo(f"clasp: error: {e.format_message()}{where}", err=True)
+            rv = getattr(e, "exit_code", 2)
+        except typer.Abort:
+            typer.echo("clasp: interrupted", err=True)
+            rv = 130
+        if not standalone_mode:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
 
 app = typer.Typer(
     name="clasp",
+    cls=OneLineErrors,
     help="Learn what a robot can do from watching it (CLASP, ICLR 2019).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
+
+
+@dataclass(frozen=True)
+class Limit:
+    """The range of a numeric option: finite, within [lo, hi] (an open end excludes the bound)."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def check(self, name: str, value: float) -> None:
+        low_ok = value > self.lo if self.lo_open else value >= self.lo
+        high_ok = value < self.hi if self.hi_open else value <= self.hi
+        if not (math.isfinite(value) and low_ok and high_ok):
+            lo, hi = ("(" if self.lo_open else "[") + f"{self.lo:g}", f"{self.hi:g}" + (")" if self.hi_open else "]")
+            raise ClaspError(f"--{name.replace('_', '-')} must be in {lo}, {hi}, got {value:g}")
+
+
+BIG = 10**9
+# Every numeric option of every command, by parameter name (one meaning per name); a test checks
+# that none is missing.
+LIMITS: dict[str, Limit] = {
+    # gen-data
+    "train": Limit(1, BIG),
+    "test": Limit(1, BIG),
+    "seq_len": Limit(2, 10_000),
+    "size": Limit(16, 1024),
+    "workers": Limit(0, 256),
+    "preview": Limit(0, BIG),
+    "action_min": Limit(0, 360, hi_open=True),
+    "action_max": Limit(0, 360, hi_open=True),
+    "supersample": Limit(1, 16),
+    # train
+    "labeled": Limit(1, BIG),
+    "steps": Limit(1, BIG),
+    "batch_size": Limit(1, 65_536),
+    "lr": Limit(0, 1, lo_open=True),
+    "lr_drop_step": Limit(1, BIG),
+    "beta_z": Limit(0, 1e6),
+    "beta_nu": Limit(0, 1e6),
+    "threads": Limit(0, 1024),
+    "eval_every": Limit(1, BIG),
+    "seed": Limit(0, 2**32 - 1),
+    # fit-map
+    "heldout": Limit(1, BIG),
+    "map_steps": Limit(1, 10**7),
+    # transplant, predict
+    "sequences": Limit(1, BIG),
+    "cond": Limit(1, 1000),
+    "horizon": Limit(1, 1000),
+    # servo
+    "start_angle": Limit(0, 360, hi_open=True),
+    "episodes": Limit(1, BIG),
+    "control_steps": Limit(1, 1000),
+    "samples": Limit(1, 100_000),
+    "elites": Limit(1, 100_000),
+    "iterations": Limit(1, 10_000),
+    # eval-angle
+    "arm_length": Limit(0, 10_000, lo_open=True),
+}
 
 
 def fail(message: str) -> None:
@@ -31,14 +118,27 @@ def fail(message: str) -> None:
 
 
 def guarded(fn: Callable) -> Callable:
-    """Turn a ClaspError (bad input) into one stderr line and exit 2, never a traceback."""
+    """Check every numeric option against LIMITS, then run the command: a ClaspError (bad input)
+    becomes one stderr line and exit 2, never a traceback; a training stopped by a signal says
+    where it saved and how to continue."""
 
     @wraps(fn)
     def wrapper(*args: object, **kwargs: object) -> object:
         try:
+            for name, value in kwargs.items():
+                if isinstance(value, int | float) and not isinstance(value, bool):
+                    LIMITS[name].check(name, value)
             return fn(*args, **kwargs)
         except ClaspError as e:
             fail(str(e))
+        except Interrupted as e:
+            run = Path(e.checkpoint).parent
+            typer.echo(
+                f"clasp: interrupted: step {e.step} saved to {e.checkpoint}; continue with "
+                f"`clasp train --out {run} --resume`",
+                err=True,
+            )
+            raise typer.Exit(128 + e.signum) from None
         except KeyboardInterrupt:
             typer.echo("clasp: interrupted", err=True)
             raise typer.Exit(130) from None
@@ -60,10 +160,32 @@ def emit_json(obj: dict, path: Optional[Path]) -> None:
         tmp.write_text(text)
 
 
+def emit_table(result: dict, path: Optional[Path]) -> None:
+    """An evaluation: its JSON, and its markdown table (on stderr when the JSON takes stdout)."""
+    emit_json(result, path)
+    typer.echo(result["markdown"], err=path is None)
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"clasp {__version__}")
         raise typer.Exit()
+
+
+# Options shared by several commands: one name, one type, one meaning.
+JsonOut = Annotated[
+    Optional[Path], typer.Option("--json", metavar="FILE", help="Write the JSON here instead of stdout.")
+]
+Device = Annotated[str, typer.Option(metavar="auto|cpu|cuda", help="Torch device (auto: CUDA when present).")]
+Seed = Annotated[int, typer.Option(metavar="N", help="Random seed.")]
+Checkpoints = Annotated[
+    Optional[list[str]],
+    typer.Option(
+        "--checkpoint",
+        metavar="CKPT",
+        help="Checkpoint folder or packaged name (default reacher-clasp); repeat it for several rows in evaluations.",
+    ),
+]
 
 
 @app.callback()
@@ -78,28 +200,29 @@ def main(
 @app.command("gen-data")
 @guarded
 def gen_data(
-    out: Annotated[Path, typer.Option(help="Dataset folder to write.")],
+    out: Annotated[Path, typer.Option(metavar="DIR", help="Dataset folder to write.")],
     dataset: Annotated[
-        str, typer.Option(help="reacher (pybullet), or bair: small synthetic files in the BAIR archive's format.")
+        str,
+        typer.Option(
+            metavar="reacher|bair", help="reacher (pybullet), or bair: small synthetic files in BAIR's format."
+        ),
     ] = "reacher",
-    variant: Annotated[str, typer.Option(help="plain | backgrounds | agents.")] = "plain",
-    train: Annotated[int, typer.Option("--train", help="Training sequences.")] = 10000,
-    test: Annotated[int, typer.Option("--test", help="Test sequences.")] = 1000,
-    seq_len: Annotated[int, typer.Option(help="Frames per sequence.")] = 20,
-    size: Annotated[int, typer.Option(help="Image size in pixels (square).")] = 64,
-    seed: Annotated[int, typer.Option(help="Random seed: the same seed gives the same dataset.")] = 0,
-    workers: Annotated[int, typer.Option(help="Parallel render processes (0: one per core).")] = 0,
-    preview: Annotated[int, typer.Option(help="Also write the first K test sequences to OUT/preview/.")] = 0,
-    action_min: Annotated[float, typer.Option(help="Smallest CCW rotation per frame (deg).")] = 0.0,
-    action_max: Annotated[float, typer.Option(help="Largest CCW rotation per frame (deg).")] = 40.0,
+    variant: Annotated[str, typer.Option(metavar="plain|backgrounds|agents", help="The reacher's variant.")] = "plain",
+    train: Annotated[int, typer.Option("--train", metavar="N", help="Training sequences.")] = 10000,
+    test: Annotated[int, typer.Option("--test", metavar="N", help="Test sequences.")] = 1000,
+    seq_len: Annotated[int, typer.Option(metavar="N", help="Frames per sequence.")] = 20,
+    size: Annotated[int, typer.Option(metavar="PX", help="Image size in pixels (square).")] = 64,
+    seed: Annotated[int, typer.Option(metavar="N", help="The same seed gives the same dataset.")] = 0,
+    workers: Annotated[int, typer.Option(metavar="N", help="Parallel render processes (0: one per core).")] = 0,
+    preview: Annotated[int, typer.Option(metavar="K", help="Also write the first K test sequences to OUT/preview/.")] = 0,
+    action_min: Annotated[float, typer.Option(metavar="DEG", help="Smallest CCW rotation per frame.")] = 0.0,
+    action_max: Annotated[float, typer.Option(metavar="DEG", help="Largest CCW rotation per frame.")] = 40.0,
     backgrounds: Annotated[
-        str, typer.Option(help="backgrounds variant: 'procedural', a folder of images, or 'cifar10:PATH'.")
+        str, typer.Option(metavar="SOURCE", help="backgrounds variant: procedural, a folder of images, or cifar10:PATH.")
     ] = "procedural",
-    supersample: Annotated[int, typer.Option(help="Render at K× the size and area-average (anti-aliasing).")] = 3,
-    overwrite: Annotated[bool, typer.Option(help="Replace a non-empty --out.")] = False,
-    json_out: Annotated[
-        Optional[Path], typer.Option("--json", help="Write the summary JSON here instead of stdout.")
-    ] = None,
+    supersample: Annotated[int, typer.Option(metavar="K", help="Render at K× the size and area-average.")] = 3,
+    overwrite: Annotated[bool, typer.Option(help="Replace a dataset that gen-data wrote in --out.")] = False,
+    json_out: JsonOut = None,
 ) -> None:
     """Simulate the reacher in pybullet and write a dataset (frames, actions, angles, manifest)."""
     from clasp_cli.data.generate import GenConfig, generate, generate_bair_synthetic
@@ -109,18 +232,7 @@ def gen_data(
         return
     if dataset != "reacher":
         raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
-    cfg = GenConfig(
-        variant=variant,
-        n_train=train,
-        n_test=test,
-        seq_len=seq_len,
-        size=size,
-        seed=seed,
-        action_min=action_min,
-        action_max=action_max,
-        supersample=supersample,
-        backgrounds=backgrounds,
-    )
+    cfg = GenConfig(variant, train, test, seq_len, size, seed, action_min, action_max, supersample, backgrounds)
     result = generate(cfg, out, workers=workers, preview=preview, overwrite=overwrite)
     manifest = result.pop("manifest")
     result.update(variant=manifest["variant"], counts=manifest["counts"], sha256=manifest["checksums"]["sha256"])
@@ -130,377 +242,316 @@ def gen_data(
 @app.command("train")
 @guarded
 def train_cmd(
-    data: Annotated[Path, typer.Option(help="Dataset folder (gen-data), or the BAIR train/ test/ TFRecord folder.")],
-    out: Annotated[Path, typer.Option(help="Run folder: checkpoints, metrics.jsonl, sample GIFs.")],
-    dataset: Annotated[
-        str, typer.Option(help="reacher | bair (softmotion30_44k TFRecords, read directly).")
-    ] = "reacher",
+    data: Annotated[
+        Optional[Path],
+        typer.Option(
+            metavar="DIR",
+            help="Dataset folder (gen-data), or BAIR's TFRecord folder. Default: the reacher dataset in "
+            "$CLASP_HOME (~/.cache/clasp), rendered on first use; with --resume, the run's own.",
+        ),
+    ] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(metavar="RUN", help="Run folder. Default: a new runs/DATASET-MODEL here.")
+    ] = None,
+    dataset: Annotated[str, typer.Option(metavar="reacher|bair", help="What --data holds.")] = "reacher",
     model: Annotated[
         str,
         typer.Option(
-            help="clasp | baseline (no composability) | supervised (Oh et al.) | agrawal (forward/inverse); "
-            "the last two train on action labels."
+            metavar="clasp|baseline|supervised|agrawal",
+            help="clasp, its baseline without composition, or a labeled baseline (Oh et al.; Agrawal et al.).",
         ),
     ] = "clasp",
     labeled: Annotated[
-        Optional[int],
-        typer.Option(help="supervised, agrawal: train on the first N labeled sequences only (default all)."),
+        Optional[int], typer.Option(metavar="N", help="Labeled baselines: train on the first N sequences only.")
     ] = None,
     preset: Annotated[
-        str,
-        typer.Option(help="cpu (2 cores, about an hour) | paper (the appendix's sizes, GPU) | paper-bair (GPU)."),
+        str, typer.Option(metavar="cpu|paper|paper-bair", help="Sizes and schedule: cpu (2 cores, ~23 min) or GPU.")
     ] = "cpu",
-    steps: Annotated[Optional[int], typer.Option(help="Training steps (default: the preset's).")] = None,
-    batch_size: Annotated[Optional[int], typer.Option(help="Batch size (default: the preset's).")] = None,
-    lr: Annotated[Optional[float], typer.Option(help="Adam learning rate (default: the preset's).")] = None,
+    objective: Annotated[
+        str, typer.Option(metavar="clasp|paper", help="clasp (shipped) or the paper's weights (docs/experiments.md).")
+    ] = "clasp",
+    steps: Annotated[Optional[int], typer.Option(metavar="N", help="Training steps (default: the preset's).")] = None,
+    batch_size: Annotated[Optional[int], typer.Option(metavar="N", help="Batch size (default: the preset's).")] = None,
+    lr: Annotated[Optional[float], typer.Option(metavar="LR", help="Adam learning rate (default: the preset's).")] = None,
     lr_drop_step: Annotated[
-        Optional[int], typer.Option(help="Step from which the learning rate is 0.2× (default: the preset's).")
+        Optional[int], typer.Option(metavar="N", help="Step from which the learning rate is 0.2× (default: the preset's).")
     ] = None,
-    beta_z: Annotated[Optional[float], typer.Option(help="KL weight on z (default: the preset's).")] = None,
-    beta_nu: Annotated[
-        Optional[float], typer.Option(help="KL weight on the composed latent ν (default: the preset's).")
-    ] = None,
-    independence: Annotated[Optional[float], typer.Option(help="Weight of the z-vs-previous-frame penalty.")] = None,
-    beta_warmup: Annotated[
-        Optional[int], typer.Option(help="Steps over which β_z rises from 0 (default: the preset's, 0).")
-    ] = None,
-    comp_prefix: Annotated[
-        Optional[bool], typer.Option(help="Compose latents from the sequence start (see README).")
-    ] = None,
-    comp_indicator: Annotated[
-        Optional[bool], typer.Option(help="Tell the generator a latent is composed (the paper's bit).")
-    ] = None,
-    teacher_posterior: Annotated[
-        Optional[bool], typer.Option(help="Only teacher-forced steps train q(z) (see README).")
-    ] = None,
-    independence_warmup: Annotated[
-        Optional[int], typer.Option(help="Steps before the penalty starts (ramped over as many).")
-    ] = None,
+    beta_z: Annotated[Optional[float], typer.Option(metavar="B", help="KL weight on z (default: the objective's).")] = None,
+    beta_nu: Annotated[Optional[float], typer.Option(metavar="B", help="KL weight on the composed latent ν.")] = None,
     skips: Annotated[
-        Optional[bool],
-        typer.Option(help="Decoder skip connections (default: on for textured scenes: backgrounds, BAIR)."),
+        Optional[bool], typer.Option("--skips/--no-skips", help="Decoder skips (default: on for textured scenes).")
     ] = None,
-    motion_weight: Annotated[
-        Optional[float], typer.Option(help="Extra reconstruction weight on pixels that move (default 0; README).")
-    ] = None,
-    skip_source: Annotated[
-        Optional[str], typer.Option(help="Skips from the first frame, or the median of the conditioning frames.")
-    ] = None,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    threads: Annotated[int, typer.Option(help="CPU threads (0: torch's default).")] = 0,
-    eval_every: Annotated[Optional[int], typer.Option(help="Steps between latent/transplant evaluations.")] = None,
+    device: Device = "auto",
+    seed: Seed = 0,
+    threads: Annotated[int, typer.Option(metavar="N", help="CPU threads (0: one per core).")] = 0,
+    eval_every: Annotated[Optional[int], typer.Option(metavar="N", help="Steps between evaluations.")] = None,
     resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last checkpoint.")] = False,
-    init: Annotated[
-        Optional[str],
-        typer.Option(help="Warm-start a new run from this checkpoint's weights (folder or packaged name; README)."),
-    ] = None,
+    json_out: JsonOut = None,
 ) -> None:
-    """Train the CLASP video model (or its baseline) on unlabeled video."""
-    from clasp_cli.data.dataset import open_dataset
-    from clasp_cli.model.config import PRESETS
-    from clasp_cli.model.config import preset as get_preset
+    """Train the CLASP video model (or a baseline) on unlabeled video. Ctrl-C saves the step reached."""
+    from clasp_cli.data.generate import default_dataset, default_dataset_path
+    from clasp_cli.files import free_name
+    from clasp_cli.model.config import build_config
     from clasp_cli.train import train
 
-    if model not in ("clasp", "baseline", "supervised", "agrawal"):
-        raise ClaspError(f"unknown model {model!r}: choose clasp, baseline, supervised or agrawal")
-    if preset not in PRESETS:
-        raise ClaspError(f"unknown preset {preset!r}: choose one of {', '.join(PRESETS)}")
-    mcfg, tcfg = get_preset(preset)
-    mcfg.composable = model == "clasp"
-    mcfg.supervised = model == "supervised"
-    mcfg.forward_inverse = model == "agrawal"
-    for name, value in [
-        ("beta_z", beta_z),
-        ("beta_nu", beta_nu),
-        ("independence", independence),
-        ("independence_warmup", independence_warmup),
-        ("beta_warmup", beta_warmup),
-        ("skip_source", skip_source),
-        ("motion_weight", motion_weight),
-        ("comp_prefix", comp_prefix),
-        ("comp_indicator", comp_indicator),
-        ("teacher_posterior", teacher_posterior),
-    ]:
-        if value is not None:
-            setattr(mcfg, name, value)
-    if mcfg.skip_source not in ("first", "median"):
-        raise ClaspError(f"--skip-source must be first or median, got {mcfg.skip_source!r}")
-    variant = open_dataset(data, dataset).variant
-    if variant == "bair" and mcfg.labeled:
-        raise ClaspError(f"--model {model} trains on the reacher's angle labels; on BAIR train clasp or baseline")
-    # The paper's choice (App. B): a static textured scene is copied through skips, the uniform
-    # background needs none.
-    mcfg.skips = skips if skips is not None else mcfg.skips or variant in ("backgrounds", "bair")
-    if labeled is not None and not mcfg.labeled:
-        raise ClaspError(
-            "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
-        )
-    for name, value in [
-        ("steps", steps),
-        ("batch_size", batch_size),
-        ("lr", lr),
-        ("lr_drop_step", lr_drop_step),
-        ("eval_every", eval_every),
-        ("labeled", labeled),
-    ]:
-        if value is not None:
-            if value <= 0:
-                raise ClaspError(f"--{name.replace('_', '-')} must be > 0, got {value}")
-            setattr(tcfg, name, value)
-    tcfg.seed, tcfg.threads = seed, threads
-    lr_override = lr if resume else None
-    emit_json(
-        train(
-            data,
-            out,
-            mcfg,
-            tcfg,
-            device=device,
-            resume=resume,
-            preset_name=preset,
-            lr_override=lr_override,
-            dataset=dataset,
-            init=init,
-        ),
-        None,
-    )
+    if resume and out is None:
+        raise ClaspError("--resume continues a run: give --out RUN")
+    try:
+        mcfg, tcfg = build_config(
+            preset, model, objective, steps=steps, batch_size=batch_size, lr=lr, lr_drop_step=lr_drop_step,
+            beta_z=beta_z, beta_nu=beta_nu, skips=skips, eval_every=eval_every, labeled=labeled, seed=seed,
+            threads=threads,
+        )  # fmt: skip
+    except ValueError as e:
+        raise ClaspError(str(e)) from None
+    defaulted = out is None or (data is None and not resume)
+    if data is None and not resume:
+        if dataset != "reacher":
+            raise ClaspError(f"--dataset {dataset} cannot be made here: give --data DIR")
+        first = not (default_dataset_path() / "manifest.json").is_file()
+        typer.echo(f"clasp: data: {default_dataset_path()}{' (rendering it: first use)' if first else ''}", err=True)
+        data = default_dataset()
+    elif defaulted:
+        typer.echo(f"clasp: data: {data or 'the run’s own'}", err=True)
+    out = out if out is not None else free_name(Path("runs") / f"{dataset}-{model}")
+    if defaulted:  # what was chosen for the user, before anything takes time
+        typer.echo(f"clasp: run folder: {out}", err=True)
+    result = train(
+        data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
+        dataset=dataset, steps_override=steps if resume else None, skips=skips,
+    )  # fmt: skip
+    emit_json({"out": str(out), **result}, json_out)
 
 
 @app.command("fit-map")
 @guarded
 def fit_map_cmd(
-    data: Annotated[Path, typer.Option(help="Dataset folder (from gen-data) with action labels.")],
-    labeled: Annotated[int, typer.Option(help="Fit on the first N labeled training sequences.")] = 100,
+    data: Annotated[Path, typer.Option(metavar="DIR", help="Dataset folder (gen-data) with action labels.")],
+    labeled: Annotated[
+        Optional[int], typer.Option(metavar="N", help="Fit on the first N labeled sequences (default 100, or all).")
+    ] = None,
     checkpoint: Annotated[
-        Optional[str], typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp).")
+        Optional[str], typer.Option(metavar="CKPT", help="Checkpoint folder or packaged name (default reacher-clasp).")
     ] = None,
     out: Annotated[
-        Optional[Path], typer.Option(help="Write model + map to this new folder (default: into --checkpoint).")
+        Optional[Path],
+        typer.Option(
+            metavar="DIR",
+            help="Write model + map to this new folder. Default: into --checkpoint, or a new folder here "
+            "for a packaged one (never written to).",
+        ),
     ] = None,
-    heldout: Annotated[int, typer.Option(help="Test sequences on which the held-out errors are measured.")] = 200,
-    steps: Annotated[int, typer.Option(help="Optimisation steps of the maps.")] = 3000,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    heldout: Annotated[int, typer.Option(metavar="N", help="Test sequences for the held-out errors.")] = 200,
+    map_steps: Annotated[int, typer.Option(metavar="N", help="Optimisation steps of the maps.")] = 3000,
+    seed: Seed = 0,
+    device: Device = "auto",
+    json_out: JsonOut = None,
 ) -> None:
     """Ground the latent space: fit MLP_lat (u -> z) and MLP_act (z -> u) on a few labeled sequences."""
-    from clasp_cli import tasks
+    from clasp_cli.model.grounding import fit_map_files
     from clasp_cli.model.maps import MapFit
 
-    if steps <= 0:
-        raise ClaspError(f"--steps must be > 0, got {steps}")
-    emit_json(
-        tasks.fit_map_files(checkpoint, data, labeled, out, heldout, MapFit(steps=steps, seed=seed), device), json_out
-    )
+    emit_json(fit_map_files(checkpoint, data, labeled, out, heldout, MapFit(steps=map_steps, seed=seed), device), json_out)
 
 
 @app.command("transplant")
 @guarded
 def transplant_cmd(
     donor: Annotated[
-        Optional[Path], typer.Argument(help="Donor video (or frame folder) whose motion is copied.")
+        Optional[Path], typer.Argument(metavar="DONOR", help="Donor video (or frame folder) whose motion is copied.")
     ] = None,
     recipient: Annotated[
-        Optional[Path], typer.Argument(help="Recipient image, or video whose frames condition.")
+        Optional[Path], typer.Argument(metavar="RECIPIENT", help="Recipient image, or video whose frames condition.")
     ] = None,
-    checkpoint: Annotated[
-        Optional[list[str]],
-        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several in --data mode."),
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = Path("transplant.mp4"),
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    checkpoint: Checkpoints = None,
+    out: Annotated[Path, typer.Option(metavar="FILE", help="Output video (.mp4, .gif) or strip (.png).")] = Path(
+        "transplant.mp4"
+    ),
     side_by_side: Annotated[bool, typer.Option(help="Put the donor next to the result.")] = False,
     data: Annotated[
-        Optional[Path], typer.Option(help="Evaluation mode: transplant between test sequences of this dataset.")
+        Optional[Path], typer.Option(metavar="DIR", help="Evaluation: transplant between this dataset's test sequences.")
     ] = None,
-    sequences: Annotated[int, typer.Option(help="Evaluation mode: number of donor/recipient pairs.")] = 100,
+    sequences: Annotated[int, typer.Option(metavar="N", help="Evaluation: donor/recipient pairs.")] = 100,
     donors: Annotated[
-        str, typer.Option(help="Evaluation mode: donors from the test split, or train (other arms, backgrounds).")
+        str, typer.Option(metavar="test|train", help="Evaluation: donors from the test split, or train (other arms).")
     ] = "test",
     plot: Annotated[
-        Optional[Path], typer.Option(help="Evaluation mode: write the latent PCA figure (paper Fig. 3) here.")
+        Optional[Path], typer.Option(metavar="FILE", help="Evaluation: the latent PCA figure (paper Fig. 3).")
     ] = None,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+    device: Device = "auto",
+    json_out: JsonOut = None,
 ) -> None:
     """Transplant the motion of a donor video onto a recipient image (or, with --data, measure it)."""
-    from clasp_cli import tasks
-
     if data is not None:
+        from clasp_cli.eval.transplant import evaluate_transplant
+
         if donor is not None or recipient is not None:
             raise ClaspError("--data evaluates on a dataset: give no DONOR/RECIPIENT")
-        emit_json(tasks.evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors), json_out)
+        emit_json(evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors), json_out)
         return
+    from clasp_cli.transplant import transplant_files
+
     if donor is None or recipient is None:
         raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
     if checkpoint and len(checkpoint) > 1:
         raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
-    emit_json(
-        tasks.transplant_files(donor, recipient, checkpoint[0] if checkpoint else None, out, side_by_side, device),
-        json_out,
-    )
+    ckpt = checkpoint[0] if checkpoint else None
+    emit_json(transplant_files(donor, recipient, ckpt, out, side_by_side, device), json_out)
 
 
 @app.command("predict")
 @guarded
 def predict_cmd(
     start: Annotated[
-        Optional[Path], typer.Argument(help="Start image, or a video whose frames condition the model.")
+        Optional[Path], typer.Argument(metavar="START", help="Start image, or a video whose frames condition.")
     ] = None,
     actions: Annotated[
-        Optional[str], typer.Option(help="Actions in degrees: '12,30,5', or a .json / .csv file.")
+        Optional[str], typer.Option(metavar="LIST|FILE", help="Actions in degrees: '12,30,5', or a .json / .csv file.")
     ] = None,
-    checkpoint: Annotated[
-        Optional[list[str]],
-        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several in --data mode."),
+    checkpoint: Checkpoints = None,
+    out: Annotated[Path, typer.Option(metavar="FILE", help="Output video (.mp4, .gif) or strip (.png).")] = Path(
+        "pred.mp4"
+    ),
+    truth: Annotated[
+        Optional[Path], typer.Option(metavar="VIDEO", help="True video to show beside the prediction (start first).")
     ] = None,
-    out: Annotated[Path, typer.Option(help="Output video (.mp4, .gif) or strip (.png).")] = Path("pred.mp4"),
-    side_by_side: Annotated[
-        Optional[Path], typer.Option(help="Ground-truth video to show beside the prediction (start frame first).")
-    ] = None,
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
     data: Annotated[
-        Optional[Path], typer.Option(help="Evaluation mode: the paper's Table 1 on this dataset's test split.")
+        Optional[Path], typer.Option(metavar="DIR", help="Evaluation: the paper's Table 1 on this dataset's test split.")
     ] = None,
-    sequences: Annotated[int, typer.Option(help="Evaluation mode: test sequences.")] = 500,
-    cond: Annotated[int, typer.Option(help="Evaluation mode: conditioning frames (1: from a single image).")] = 5,
-    horizon: Annotated[int, typer.Option(help="Evaluation mode: predicted frames.")] = 10,
-    dataset: Annotated[str, typer.Option(help="Evaluation mode: reacher | bair.")] = "reacher",
+    sequences: Annotated[int, typer.Option(metavar="N", help="Evaluation: test sequences.")] = 500,
+    cond: Annotated[int, typer.Option(metavar="K", help="Evaluation: conditioning frames (1: a single image).")] = 5,
+    horizon: Annotated[int, typer.Option(metavar="N", help="Evaluation: predicted frames.")] = 10,
+    dataset: Annotated[str, typer.Option(metavar="reacher|bair", help="Evaluation: what --data holds.")] = "reacher",
     videos: Annotated[
-        Optional[Path], typer.Option(help="BAIR evaluation: write truth and predictions here, to annotate.")
+        Optional[Path], typer.Option(metavar="DIR", help="BAIR evaluation: write truth and predictions here.")
     ] = None,
     annotations: Annotated[
-        Optional[Path], typer.Option(help="BAIR: Table 1's relative end-effector error from this annotation JSON.")
+        Optional[Path], typer.Option(metavar="FILE", help="BAIR: Table 1's end-effector error from this annotation JSON.")
     ] = None,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+    device: Device = "auto",
+    json_out: JsonOut = None,
 ) -> None:
     """Predict the video an action sequence produces (or, with --data, measure Table 1)."""
-    from clasp_cli import tasks
-    from clasp_cli.eval.endeffector import endeffector_table
-
     if annotations is not None:
-        result = endeffector_table(annotations)
-        emit_json(result, json_out)
-        typer.echo(result["markdown"], err=json_out is None)
+        from clasp_cli.eval.endeffector import endeffector_table
+
+        emit_table(endeffector_table(annotations), json_out)
         return
+    if dataset not in ("reacher", "bair"):
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
     if dataset == "bair":
+        from clasp_cli.eval.prediction import bair_prediction_videos
+
         if data is None or videos is None:
             raise ClaspError("BAIR evaluation: give --data DIR and --videos OUT (then --annotations FILE)")
-        emit_json(tasks.bair_prediction_videos(data, checkpoint, sequences, cond, horizon, videos, device), json_out)
+        emit_json(bair_prediction_videos(data, checkpoint, sequences, cond, horizon, videos, device), json_out)
         return
-    if dataset != "reacher":
-        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
     if data is not None:
+        from clasp_cli.eval.prediction import evaluate_predict
+
         if start is not None or actions is not None:
             raise ClaspError("--data evaluates on a dataset: give no START or --actions")
-        result = tasks.evaluate_predict(data, checkpoint, sequences, cond, horizon, device)
-        emit_json(result, json_out)
-        typer.echo(result["markdown"], err=json_out is None)
+        emit_table(evaluate_predict(data, checkpoint, sequences, cond, horizon, device), json_out)
         return
+    from clasp_cli.predict import predict_files
+
     if start is None or actions is None:
         raise ClaspError("give START and --actions (or --data DIR for the evaluation mode)")
     if checkpoint and len(checkpoint) > 1:
         raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
-    emit_json(
-        tasks.predict_files(start, actions, checkpoint[0] if checkpoint else None, out, side_by_side, device), json_out
-    )
+    ckpt = checkpoint[0] if checkpoint else None
+    emit_json(predict_files(start, actions, ckpt, out, truth, device), json_out)
 
 
 @app.command("servo")
 @guarded
 def servo_cmd(
-    goal: Annotated[Optional[Path], typer.Option(help="Goal image.")] = None,
-    start: Annotated[Optional[Path], typer.Option(help="Start image (its angle is detected).")] = None,
-    start_angle: Annotated[Optional[float], typer.Option(help="Start angle in degrees (default: random).")] = None,
+    goal: Annotated[Optional[Path], typer.Option(metavar="IMAGE", help="Goal image.")] = None,
+    start: Annotated[Optional[Path], typer.Option(metavar="IMAGE", help="Start image (its angle is detected).")] = None,
+    start_angle: Annotated[
+        Optional[float], typer.Option(metavar="DEG", help="Start angle in [0, 360) (default: random).")
+    ] = None,
     background: Annotated[
-        Optional[Path], typer.Option(help="Static scene behind the arm (the goal's), for a backgrounds checkpoint.")
+        Optional[Path], typer.Option(metavar="IMAGE", help="Static scene behind the arm (the goal's), for backgrounds.")
     ] = None,
-    checkpoint: Annotated[
-        Optional[list[str]],
-        typer.Option(help="Checkpoint folder or packaged name (default reacher-clasp); several with --episodes."),
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Executed video (.mp4, .gif) or strip (.png).")] = Path("servo.mp4"),
-    plan_out: Annotated[
-        Optional[Path], typer.Option(help="Figure of every replanned trajectory, goal overlaid (paper Fig. 6).")
-    ] = None,
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
-    episodes: Annotated[
-        Optional[int], typer.Option(help="Evaluation mode: N random episodes, the paper's Table 2.")
-    ] = None,
-    steps: Annotated[int, typer.Option(help="T: control steps.")] = 5,
-    horizon: Annotated[int, typer.Option(help="K: planning horizon.")] = 5,
-    samples: Annotated[int, typer.Option(help="M: CEM samples per iteration.")] = 10,
-    elites: Annotated[int, typer.Option(help="M': samples the Gaussian is refit on.")] = 3,
-    iterations: Annotated[int, typer.Option(help="N: CEM iterations.")] = 4,
-    shrink: Annotated[bool, typer.Option(help="Plan only the steps left until T (see README).")] = True,
-    init: Annotated[
-        str, typer.Option(help="First CEM samples: posterior (the labeled latents' spread) | prior (N(0, I)).")
-    ] = "posterior",
-    project: Annotated[
-        bool, typer.Option(help="Roll out the latent of the action to be executed (see README).")
-    ] = True,
-    cost: Annotated[
-        str, typer.Option(help="Cost features: encoder (the model's own) | pixels | vgg16:WEIGHTS_FILE.")
-    ] = "encoder",
+    checkpoint: Checkpoints = None,
+    out: Annotated[Path, typer.Option(metavar="FILE", help="Executed video (.mp4, .gif) or strip (.png).")] = Path(
+        "servo.mp4"
+    ),
     plot: Annotated[
-        Optional[Path], typer.Option(help="Evaluation mode: distance vs labeled sequences (paper Fig. 6 right).")
+        Optional[Path],
+        typer.Option(metavar="FILE", help="Fig. 6: every replanned trajectory (--goal), or error vs labels (--episodes)."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "cpu",
+    episodes: Annotated[
+        Optional[int], typer.Option(metavar="N", help="Evaluation: N random episodes, the paper's Table 2.")
+    ] = None,
+    control_steps: Annotated[
+        Optional[int],
+        typer.Option(metavar="T", help="Control steps (default: 5 in evaluations; as many as the goal needs with --goal)."),
+    ] = None,
+    horizon: Annotated[int, typer.Option(metavar="K", help="Planning horizon.")] = 5,
+    samples: Annotated[int, typer.Option(metavar="M", help="CEM samples per iteration.")] = 10,
+    elites: Annotated[int, typer.Option(metavar="M'", help="Samples the Gaussian is refit on.")] = 3,
+    iterations: Annotated[int, typer.Option(metavar="N", help="CEM iterations.")] = 4,
+    shrink: Annotated[bool, typer.Option(help="Plan only the steps left until T (docs/results.md).")] = True,
+    init: Annotated[
+        str, typer.Option(metavar="posterior|prior", help="First CEM samples: the labeled latents' spread, or N(0, I).")
+    ] = "posterior",
+    project: Annotated[bool, typer.Option(help="Roll out the latent of the action to be executed.")] = True,
+    cost: Annotated[
+        str, typer.Option(metavar="encoder|pixels|vgg16:FILE", help="Cost features (encoder: the model's own).")
+    ] = "encoder",
+    seed: Seed = 0,
+    device: Device = "auto",
+    json_out: JsonOut = None,
 ) -> None:
-    """Plan to a goal image with CEM in the learned action space and execute it in the reacher."""
-    from clasp_cli import tasks
-    from clasp_cli.servo import CEMConfig
+    """Plan to a goal image with CEM in the learned action space and execute it in the reacher.
+    Exit code 3: the goal cannot be reached in the control steps given."""
+    from clasp_cli.plan.cem import CEMConfig
 
-    for name, value in [("steps", steps), ("horizon", horizon), ("samples", samples), ("iterations", iterations)]:
-        if value <= 0:
-            raise ClaspError(f"--{name} must be > 0, got {value}")
     if not 1 <= elites <= samples:
         raise ClaspError(f"--elites must be between 1 and --samples ({samples}), got {elites}")
     if init not in ("prior", "posterior"):
         raise ClaspError(f"--init must be prior or posterior, got {init!r}")
-    cfg = CEMConfig(
-        steps=steps,
-        horizon=horizon,
-        samples=samples,
-        elites=elites,
-        iterations=iterations,
-        shrink=shrink,
-        init=init,
-        project=project,
-        seed=seed,
-    )
+    cfg = CEMConfig(control_steps or CEMConfig.steps, horizon, samples, elites, iterations, shrink, init, project, seed)
     if episodes is not None:
+        from clasp_cli.eval.servoing import evaluate_servo
+
         if goal is not None or start is not None:
             raise ClaspError("--episodes evaluates on random episodes: give no --goal or --start")
-        result = tasks.evaluate_servo(episodes, checkpoint, cfg, cost, device, plot)
-        emit_json(result, json_out)
-        typer.echo(result["markdown"], err=json_out is None)
+        emit_table(evaluate_servo(episodes, checkpoint, cfg, cost, device, plot), json_out)
         return
+    from clasp_cli.plan.servo import servo_files
+
     if goal is None:
         raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
     if checkpoint and len(checkpoint) > 1:
         raise ClaspError("one --checkpoint only, outside the --episodes evaluation mode")
     ckpt = checkpoint[0] if checkpoint else None
-    emit_json(tasks.servo_files(goal, start, start_angle, ckpt, out, plan_out, cfg, cost, device, background), json_out)
+    result = servo_files(goal, start, start_angle, ckpt, out, plot, cfg, cost, device, background, control_steps is None)
+    emit_json(result, json_out)
+    if result["reachable"] is False:
+        raise typer.Exit(3)
 
 
 @app.command("eval-angle")
 @guarded
 def eval_angle(
-    source: Annotated[Path, typer.Argument(help="An image, a video, a folder of frames, or a dataset folder.")],
+    source: Annotated[
+        Path, typer.Argument(metavar="SOURCE", help="An image, a video, a folder of frames, or a dataset folder.")
+    ],
     truth: Annotated[
-        Optional[Path], typer.Option(help="Labels JSON with the true angles (gen-data's preview/labels.json).")
+        Optional[Path], typer.Option(metavar="FILE", help="Labels JSON with the true angles (gen-data's preview).")
     ] = None,
     method: Annotated[
-        str, typer.Option(help="edges (the paper's) | color (robust to textured backgrounds).")
+        str, typer.Option(metavar="edges|color", help="edges (the paper's), or color (for textured backgrounds).")
     ] = "edges",
     arm_length: Annotated[
-        Optional[float], typer.Option(help="Arm length in pixels (default: from labels/dataset, else estimated).")
+        Optional[float], typer.Option(metavar="PX", help="Arm length (default: from labels/dataset, else estimated).")
     ] = None,
-    split: Annotated[str, typer.Option(help="Dataset split to measure.")] = "test",
-    sequences: Annotated[Optional[int], typer.Option(help="Measure only the first N dataset sequences.")] = None,
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Write the JSON here instead of stdout.")] = None,
+    split: Annotated[str, typer.Option(metavar="test|train", help="Dataset split to measure.")] = "test",
+    sequences: Annotated[Optional[int], typer.Option(metavar="N", help="Measure only the first N sequences.")] = None,
+    json_out: JsonOut = None,
 ) -> None:
     """Detect the absolute arm angle of every frame (paper Appendix F); with truth, its error."""
     from clasp_cli.eval.measure import measure_angles

@@ -1,4 +1,7 @@
-"""Which torch device a command runs on."""
+"""Which torch device a command runs on, and on how many CPU threads."""
+
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import torch
 
@@ -14,3 +17,20 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ClaspError("--device cuda asked for, but no CUDA device is available")
     return torch.device(name)
+
+
+@contextmanager
+def threads(n: int) -> Iterator[None]:
+    """Run a block on `n` CPU threads (0: torch's default, one per core), then restore the count.
+
+    Small work (fitting the maps, one transplant, one plan) runs on one thread: torch's threads
+    spin-wait on tiny operations, and beside another busy process two threads took 7× longer than
+    one. Training and the evaluations' large batches keep one thread per core.
+    """
+    before = torch.get_num_threads()
+    if n > 0:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

@@ -1,36 +1,29 @@
-"""Read and write images and videos (PNG, GIF, MP4) as uint8 RGB arrays, atomically."""
+"""Read and write images and videos (PNG, GIF, MP4) as uint8 RGB arrays, atomically.
+
+MP4s are written as H.264 (yuv420p), which browsers and players open, by PyAV: its wheel carries
+FFmpeg with libx264, so no system ffmpeg is needed. GIFs are encoded here (LZW, one palette): with
+at most 256 colours over all their frames, every pixel is exact.
+"""
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
-from contextlib import contextmanager
+import math
+import struct
+from fractions import Fraction
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
+from PIL import Image
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.files import atomic_path
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
 VIDEO_SUFFIXES = {".mp4", ".gif", ".avi", ".mov", ".mkv", ".webm"}
 WRITE_SUFFIXES = {".png", ".gif", ".mp4"}
-
-
-@contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary sibling of `path` (same suffix) and rename it onto `path` on success.
-
-    A failure leaves no file behind: a reader never sees a half-written output.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+H264_CRF = "12"  # near-transparent for rendered frames; a 64×64, 16-frame clip stays a few KB
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -40,8 +33,96 @@ def write_image(path: Path, image: np.ndarray) -> None:
             raise ClaspError(f"could not write image {path}")
 
 
+def _even(frames: np.ndarray) -> np.ndarray:
+    """yuv420p needs even sides: repeat the last row/column where one is odd."""
+    h, w = frames.shape[1:3]
+    return np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+
+
+def _write_mp4(path: Path, frames: np.ndarray, fps: float) -> None:
+    frames = _even(frames)
+    with av.open(str(path), "w", format="mp4") as container:
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
+        stream.width, stream.height = frames.shape[2], frames.shape[1]
+        stream.pix_fmt = "yuv420p"
+        stream.options = {"crf": H264_CRF}
+        for f in frames:
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")))
+        container.mux(stream.encode())
+
+
+def _lzw(indices: np.ndarray, min_size: int) -> bytes:
+    """GIF's variable-width LZW code of a frame's palette indices (clear code first, end code last)."""
+    clear, end = 1 << min_size, (1 << min_size) + 1
+    out, acc, nbits, size = bytearray(), 0, 0, min_size + 1
+
+    def emit(code: int) -> None:
+        nonlocal acc, nbits
+        acc |= code << nbits
+        nbits += size
+        while nbits >= 8:
+            out.append(acc & 0xFF)
+            acc >>= 8
+            nbits -= 8
+
+    table: dict[tuple[int, ...], int] = {(i,): i for i in range(clear)}
+    nxt = end + 1
+    emit(clear)
+    data = indices.tolist()
+    w: tuple[int, ...] = (data[0],)
+    for k in data[1:]:
+        wk = (*w, k)
+        if wk in table:
+            w = wk
+            continue
+        emit(table[w])
+        if nxt < 4096:
+            table[wk] = nxt
+            nxt += 1
+            if nxt > (1 << size) and size < 12:
+                size += 1
+        else:  # the table is full: start a new one
+            emit(clear)
+            table, nxt, size = {(i,): i for i in range(clear)}, end + 1, min_size + 1
+        w = (k,)
+    emit(table[w])
+    emit(end)
+    if nbits:
+        out.append(acc & 0xFF)
+    return bytes(out)
+
+
+def _write_gif(path: Path, frames: np.ndarray, fps: float) -> None:
+    """A looping GIF89a with one global palette: the frames' own colours when there are at most
+    256 (every pixel exact), else a median-cut palette without dithering. Every frame is kept,
+    a repeated one too (GIF writers that merge them change a video's length)."""
+    colours, index = np.unique(frames.reshape(-1, 3), axis=0, return_inverse=True)
+    if len(colours) > 256:
+        stacked = Image.fromarray(frames.reshape(-1, *frames.shape[2:]))
+        quantised = stacked.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        index = np.asarray(quantised)
+        colours = np.asarray(quantised.getpalette()[: 3 * 256], np.uint8).reshape(-1, 3)
+    index = index.reshape(frames.shape[:3]).astype(np.uint8)
+    bits = max(1, math.ceil(math.log2(max(len(colours), 2))))
+    palette = np.zeros((1 << bits, 3), np.uint8)
+    palette[: len(colours)] = colours[: 1 << bits]
+    h, w = frames.shape[1:3]
+    out = bytearray(b"GIF89a" + struct.pack("<HHBBB", w, h, 0x80 | (bits - 1), 0, 0) + palette.tobytes())
+    out += b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop for ever
+    delay = max(1, round(100 / fps))  # hundredths of a second
+    min_size = max(2, bits)
+    for f in index:
+        out += b"\x21\xf9\x04\x00" + struct.pack("<H", delay) + b"\x00\x00"
+        out += b"\x2c" + struct.pack("<HHHHB", 0, 0, w, h, 0) + bytes([min_size])
+        data = _lzw(f.ravel(), min_size)
+        for i in range(0, len(data), 255):
+            out += bytes([len(data[i : i + 255])]) + data[i : i + 255]
+        out += b"\x00"
+    Path(path).write_bytes(bytes(out + b"\x3b"))
+
+
 def write_video(path: Path, frames: np.ndarray, fps: float = 5.0) -> None:
-    """Write (T, H, W, 3) uint8 RGB frames as .mp4 or .gif; .png writes the frames side by side."""
+    """Write (T, H, W, 3) uint8 RGB frames as .mp4 (H.264) or .gif; .png writes them side by side."""
     path = Path(path)
     suffix = path.suffix.lower()
     frames = np.asarray(frames, np.uint8)
@@ -55,23 +136,19 @@ def write_video(path: Path, frames: np.ndarray, fps: float = 5.0) -> None:
         write_image(path, np.concatenate(list(frames), axis=1))
         return
     with atomic_path(path) as tmp:
-        if suffix == ".gif":
-            anim = cv2.Animation()
-            anim.frames = [np.ascontiguousarray(f[..., ::-1]) for f in frames]
-            anim.durations = [int(round(1000 / fps))] * len(frames)
-            # Quality 1 is OpenCV's finest palette (mean error ~6/255 on reacher frames).
-            ok = cv2.imwriteanimation(str(tmp), anim, [cv2.IMWRITE_GIF_QUALITY, 1])
-        else:
-            h, w = frames.shape[1:3]
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-            ok = writer.isOpened()
-            if ok:
-                writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 100)
-                for f in frames:
-                    writer.write(np.ascontiguousarray(f[..., ::-1]))
-            writer.release()
-        if not ok or not tmp.exists():
-            raise ClaspError(f"could not write video {path}")
+        try:
+            (_write_gif if suffix == ".gif" else _write_mp4)(tmp, frames, fps)
+        except (OSError, ValueError, av.FFmpegError) as e:
+            raise ClaspError(f"could not write video {path} ({e})") from None
+
+
+def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.ndarray:
+    """Resize frames to a model's square size (area interpolation), noting it for the user."""
+    h, w = frames.shape[1:3]
+    if (h, w) == (size, size):
+        return frames
+    notes.append(f"{what} resized from {w}x{h} to {size}x{size}")
+    return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -82,22 +159,31 @@ def read_image(path: Path) -> np.ndarray:
     return bgr[..., ::-1].copy()
 
 
+def _decode(path: Path) -> list[np.ndarray]:
+    """Every frame of a video, by FFmpeg (PyAV), whose own messages stay silent."""
+    if path.stat().st_size == 0:
+        return []
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.video:
+                return []
+            return [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    except (av.FFmpegError, ValueError, OSError):
+        return []
+
+
 def read_video(path: Path) -> np.ndarray:
     """Read every frame of a video (.mp4, .gif, ...) as (T, H, W, 3) uint8 RGB."""
-    frames = []
-    if Path(path).suffix.lower() == ".gif":
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
         ok, anim = cv2.imreadanimation(str(path))
         frames = [f[..., :3][..., ::-1] for f in anim.frames] if ok else []
     else:
-        cap = cv2.VideoCapture(str(path))
-        while cap.isOpened():
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            frames.append(bgr[..., ::-1])
-        cap.release()
+        frames = _decode(path)
     if not frames:
         raise ClaspError(f"{path} is not a readable video (no frames decoded)")
+    if len({f.shape for f in frames}) != 1:
+        raise ClaspError(f"{path}: its frames change size mid-video")
     return np.ascontiguousarray(np.stack(frames))
 
 

@@ -1,104 +1,88 @@
-"""Action-conditioned prediction (paper §4.2, Table 1): the video an action sequence produces.
-
-CLASP and its baseline turn each action into a latent with MLP_lat and roll the generator out;
-the supervised model takes the actions themselves.
-"""
+"""`clasp predict START --actions ...`: the video an action sequence produces from a start image or
+video, written as a video, with the detected angles and their error in its JSON."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import torch
 
-from clasp_cli.data.dataset import Split
+from clasp_cli.data.actions import check_range, check_vector_range, parse_actions
+from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import detect_angles, error_report
-from clasp_cli.eval.latent import to_tensor
-from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.maps import ActionMaps
+from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles
+from clasp_cli.eval.tables import rounded
+from clasp_cli.media import read_frames, write_video
+from clasp_cli.model.inference import predict
+from clasp_cli.model.store import load_predictor
+from clasp_cli.transplant import nothing_seen
 
 
-def action_latents(model: CLASP, maps: ActionMaps | None, u: torch.Tensor) -> torch.Tensor:
-    """The latents (B, N, z_dim) that drive the generator for actions u (B, N) in degrees."""
-    if model.cfg.supervised:
-        return model.embed_actions(u)
-    if maps is None:
-        raise ClaspError("this checkpoint has no action map: run `clasp fit-map` on it first")
-    return maps.latent(u)
-
-
-@torch.no_grad()
-def predict(
-    model: CLASP,
-    maps: ActionMaps | None,
-    cond: np.ndarray,
-    actions: np.ndarray,
-    cond_actions: np.ndarray | None = None,
-) -> np.ndarray:
-    """Conditioning frames (B, K, S, S, 3) uint8 and actions (B, N) deg → (B, N, S, S, 3) uint8.
-
-    The latents between the conditioning frames are CLASP's posterior means; the supervised model
-    needs their actions, `cond_actions` (B, K-1), instead.
-    """
-    device = next(model.parameters()).device
-    u = torch.tensor(np.asarray(actions, dtype=np.float32), device=device)
-    cond_lat = None
-    if model.cfg.supervised and cond.shape[1] > 1:
-        if cond_actions is None:
-            raise ClaspError("the supervised model needs the actions between its conditioning frames")
-        cond_lat = model.embed_actions(torch.tensor(np.asarray(cond_actions, dtype=np.float32), device=device))
-    out = model.generate(to_tensor(cond, device), action_latents(model, maps, u), cond_lat)
-    return (out.movedim(-3, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
-
-
-class PredictionTask:
-    """The Table 1 protocol on the first n test sequences: condition on n_cond frames, predict
-    n_future from the true actions, compare detected angles of predicted and true frames."""
-
-    def __init__(self, split: Split, n: int, n_cond: int = 5, n_future: int = 10, method: str | None = None) -> None:
-        if n <= 0:
-            raise ClaspError(f"--sequences must be > 0, got {n}")
-        if n > len(split):
-            raise ClaspError(f"--sequences {n}: the test split has only {len(split)} sequences")
-        if n_cond < 1 or n_cond + n_future > split.frames.shape[1]:
+@threads(1)  # small work: one thread (clasp_cli.device.threads)
+def predict_files(
+    start: Path,
+    actions_spec: str,
+    checkpoint: str | None,
+    out: Path,
+    truth: Path | None,
+    device: str,
+) -> dict:
+    """Predict the video of an action sequence from a start image or video; write it, return its JSON."""
+    model, maps, path, doc = load_predictor(checkpoint, device, "video")
+    u = parse_actions(actions_spec, maps.u_dim if maps is not None else 1)
+    if "action_range" in doc:  # a vector action (BAIR)
+        check_vector_range(u, *doc["action_range"])
+    else:
+        check_range(u, *doc["action_range_deg"])
+    size = model.cfg.image_size
+    frames = read_frames(start)
+    if frames.shape[1:3] != (size, size):
+        raise ClaspError(
+            f"start {start} is {frames.shape[2]}x{frames.shape[1]}; the model takes {size}x{size} frames "
+            f"(resize it, or use a checkpoint trained at that size)"
+        )
+    notes = list(doc["notes"])
+    # The supervised model needs the actions between conditioning frames, which a video does not carry.
+    keep = 1 if model.cfg.supervised else model.cfg.n_cond
+    if len(frames) > keep:
+        notes.append(f"conditioned on the last {keep} of the start's {len(frames)} frames")
+        frames = frames[-keep:]
+    truth_frames = None
+    if truth is not None:
+        truth_frames = read_frames(truth)
+        if truth_frames.shape[1:3] != (size, size) or len(truth_frames) < len(u) + 1:
             raise ClaspError(
-                f"{n_cond} conditioning + {n_future} predicted frames do not fit {split.frames.shape[1]}-frame sequences"
+                f"--side-by-side {truth} must hold at least {len(u) + 1} {size}x{size} frames "
+                f"(the start frame, then one per action); it has {len(truth_frames)} of "
+                f"{truth_frames.shape[2]}x{truth_frames.shape[1]}"
             )
-        self.split, self.n, self.n_cond, self.n_future = split, n, n_cond, n_future
-        self.method = method or split.detector
-        self.lengths = split.arm_length_px()[:n]
-        end = n_cond + n_future
-        self.actions = np.asarray(split.actions[:n, : end - 1], dtype=np.float32)
-        true = np.asarray(split.frames[:n, n_cond - 1 : end])
-        self.true_angles = self._detect(true)  # (n, 1 + n_future): the last conditioning frame first
-
-    def _detect(self, frames: np.ndarray) -> np.ndarray:
-        n, t = frames.shape[:2]
-        flat = frames.reshape(-1, *frames.shape[2:])
-        return detect_angles(flat, self.method, np.repeat(self.lengths, t)).reshape(n, t)
-
-    def start_state(self) -> dict:
-        """The arm never moves: every predicted frame is the last conditioning frame."""
-        return error_report(np.repeat(self.true_angles[:, :1], self.n_future, axis=1), self.true_angles[:, 1:])
-
-    def random_actions(self, low: float, high: float, seed: int = 0) -> dict:
-        """Random actions from the same range, applied exactly to the last conditioning angle."""
-        u = np.random.default_rng(seed).uniform(low, high, (self.n, self.n_future))
-        return error_report(self.true_angles[:, :1] + np.cumsum(u, axis=1), self.true_angles[:, 1:])
-
-    def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
-        """The error of a model's predictions (maps: its MLP_lat; None for the supervised model)."""
-        k = self.n_cond
-        outs = []
-        for lo in range(0, self.n, batch):
-            sl = slice(lo, min(lo + batch, self.n))
-            cond = np.asarray(self.split.frames[sl, :k])
-            outs.append(predict(model, maps, cond, self.actions[sl, k - 1 :], self.actions[sl, : k - 1]))
-        return error_report(self._detect(np.concatenate(outs)), self.true_angles[:, 1:])
-
-
-def prediction_error(model: CLASP, maps: ActionMaps | None, split: Split, n: int = 100) -> dict:
-    """Table 1's error of one model on the first n sequences of a split, default protocol."""
-    task = PredictionTask(
-        split, min(n, len(split)), model.cfg.n_cond, min(model.cfg.n_future, split.frames.shape[1] - model.cfg.n_cond)
-    )
-    return task.model(model, maps)
+        truth_frames = truth_frames[: len(u) + 1]
+    pred = predict(model, maps, frames[None], u[None])[0]
+    video = np.concatenate([frames[-1:], pred])  # the starting state, then one frame per action
+    result = {
+        "checkpoint": str(path),
+        "out": str(out),
+        "frames": int(len(video)),
+        "actions": np.round(u, 6).tolist(),
+        "notes": notes,
+    }
+    method = checkpoint_detector(path)
+    if method is not None:
+        angles = detect_angles(video, method)
+        if np.isnan(angles[0]):
+            notes.append(nothing_seen(start, "start"))
+        rotation = angle_diff(angles[1:], angles[:-1])
+        result.update(
+            detector=method,
+            angles=rounded(angles),
+            rotation_per_step=rounded(rotation),
+            rotation_error_per_step=rounded(np.abs(angle_diff(rotation, u))),
+        )
+    if truth_frames is not None:
+        if method is not None:
+            true_angles = detect_angles(truth_frames, method)
+            result["truth_angles"] = rounded(true_angles)
+            result["angle_error"] = rounded(np.abs(angle_diff(angles, true_angles)))
+        video = np.concatenate([truth_frames, video], axis=2)
+    write_video(out, video)
+    return result

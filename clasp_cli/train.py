@@ -11,7 +11,10 @@ import json
 import math
 import os
 import random
+import signal
+import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,17 +24,26 @@ import torch.distributed as dist
 from clasp_cli.data.bair import BairDataset, BairSplit
 from clasp_cli.data.dataset import ReacherDataset, Split, open_dataset
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError
-from clasp_cli.eval.latent import latent_report, to_tensor
+from clasp_cli.errors import ClaspError, Interrupted
+from clasp_cli.eval.latent import latent_report
+from clasp_cli.eval.prediction import prediction_error
+from clasp_cli.eval.transplant import transplant_eval
+from clasp_cli.files import recover_folder
 from clasp_cli.media import write_video
-from clasp_cli.model.checkpoint import build_model, load_trainer_state, load_weights, save_checkpoint, warm_start
+from clasp_cli.model.checkpoint import (
+    build_model,
+    load_trainer_state,
+    load_weights,
+    read_config,
+    save_checkpoint,
+)
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.packaged import resolve_checkpoint
-from clasp_cli.predict import prediction_error
+from clasp_cli.model.tensors import to_frames, to_tensor
 from clasp_cli.progress import progress_bar
-from clasp_cli.transplant import transplant_eval
+
+TEXTURED = ("backgrounds", "bair")  # variants whose static scene the decoder copies through skips
 
 
 class BatchSampler:
@@ -87,6 +99,38 @@ def _set_rng_state(st: dict) -> None:
     random.setstate((3, tuple(st["python"]), st["python_pos"]))
 
 
+class StopSignals:
+    """SIGINT and SIGTERM, while training, ask the loop to stop once the step under way is done
+    (it is then saved); a second signal stops at once. Outside the main thread, nothing changes."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum, self._old = 0, {}
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.signum:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
+
+    def agreed(self, world: int) -> int:
+        """The signal received, by any rank under torchrun (all of them stop at the same step)."""
+        if world == 1:
+            return self.signum
+        flag = torch.tensor([self.signum])
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        return int(flag)
+
+
 def lr_at(cfg: TrainConfig, step: int) -> float:
     """The learning rate of a step: constant, then dropped once (an anneal that CPU budgets afford)."""
     return cfg.lr * (cfg.lr_drop_factor if cfg.lr_drop_step and step >= cfg.lr_drop_step else 1.0)
@@ -110,7 +154,7 @@ def check_data(ds: ReacherDataset | BairDataset, cfg: ModelConfig) -> None:
 
 
 def train(
-    data: Path,
+    data: Path | None,
     out: Path,
     model_cfg: ModelConfig,
     train_cfg: TrainConfig,
@@ -120,13 +164,16 @@ def train(
     preset_name: str = "",
     lr_override: float | None = None,
     dataset: str = "reacher",
-    init: Path | None = None,
+    steps_override: int | None = None,
+    skips: bool | None = None,
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics.
 
-    On resume the saved configuration is used, with `train_cfg.steps` as the new target and
-    `lr_override`, if given, as the learning rate from here on. `init`: a checkpoint to warm-start
-    a new run from (model.checkpoint.warm_start).
+    On resume the saved configuration and data are used (`data` None: the folder the run was
+    trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
+    learning rate from here on. `skips` None: decoder skips for textured scenes (the backgrounds
+    variant, BAIR), the paper's choice; a uniform background needs none. SIGINT and SIGTERM end the step under way, save it and raise
+    Interrupted; `--resume` continues from it exactly.
     """
     rank, world = _dist_info()
     if world > 1 and not dist.is_initialized():
@@ -134,30 +181,39 @@ def train(
     dev = resolve_device(device)
     if train_cfg.threads:
         torch.set_num_threads(train_cfg.threads)
-    ds = open_dataset(data, dataset)
-    check_data(ds, model_cfg)
     out = Path(out)
     last = out / "last"
+    recover_folder(last)  # a kill between the two renames of a checkpoint swap
     if resume and not last.is_dir():
         raise ClaspError(f"--resume: {out} has no checkpoint to resume from")
     if not resume and last.exists():
         raise ClaspError(f"{out} already holds a run (pass --resume to continue it)")
     if resume:
-        doc = json.loads((last / "config.json").read_text())
+        doc = read_config(last)
         model_cfg = ModelConfig.from_dict(doc["model"])
-        # A resumed run keeps its configuration; only the step target and, when asked for, the
-        # learning rate (to anneal a run in stages) may change.
-        changed = {"steps": train_cfg.steps, **({"lr": lr_override} if lr_override else {})}
-        train_cfg = TrainConfig(**{**doc["train"], **changed})
-    elif model_cfg.labeled:
+        # A resumed run keeps its configuration and data; only the step target and, when asked
+        # for, the learning rate (to anneal a run in stages) may change.
+        changed = {"steps": steps_override, "lr": lr_override}
+        train_cfg = TrainConfig(**{**doc["train"], **{k: v for k, v in changed.items() if v is not None}})
+        if data is None:
+            data, dataset = Path(doc["data"]["root"]), doc["data"].get("dataset", "reacher")
+    if data is None:
+        raise ClaspError("give --data DIR: the dataset to train on")
+    if train_cfg.labeled and not model_cfg.labeled:
+        raise ClaspError(
+            "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
+        )
+    ds = open_dataset(data, dataset)
+    if not resume:
+        if ds.variant == "bair" and model_cfg.labeled:
+            raise ClaspError(f"--model {model_cfg.kind} trains on the reacher's angle labels; on BAIR train clasp or baseline")
+        model_cfg = replace(model_cfg, skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED)
+    check_data(ds, model_cfg)
+    if model_cfg.labeled and not resume:
         model_cfg.action_scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
-    if train_cfg.labeled and not model_cfg.labeled:
-        raise ClaspError("--labeled applies to the labeled baselines; CLASP trains on unlabeled video")
     model = build_model(model_cfg)
-    if init is not None and not resume:
-        warm = warm_start(model, resolve_checkpoint(init))
     model = model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
     sampler = BatchSampler(
@@ -170,6 +226,10 @@ def train(
         if trainer["world"] != world:
             raise ClaspError(f"{out} was trained on {trainer['world']} processes; resume it on as many, not {world}")
         step = trainer["step"]
+        if train_cfg.steps <= step:
+            raise ClaspError(
+                f"{out} is at step {step} already; pass --steps greater than {step} to continue it"
+            )
         sampler.rng.bit_generator.state = trainer["ranks"][rank]["sampler"]
         _set_rng_state(trainer["ranks"][rank]["rng"])
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
@@ -178,12 +238,41 @@ def train(
         "train": train_cfg.to_dict(),
         "preset": preset_name,
         "data": ds.describe(),
-        **({"init": warm} if init is not None and not resume else {}),
     }
     is_main = rank == 0
+
+    def save() -> None:
+        # Every rank's RNG and sampler state, so that a resumed run continues each shard.
+        ranks = _gather({"rng": _rng_state(), "sampler": sampler.rng.bit_generator.state}, world)
+        if is_main:
+            save_checkpoint(last, model, {**config, "step": step}, opt, {"step": step, "world": world, "ranks": ranks})
+
     if is_main:
         (out / "samples").mkdir(parents=True, exist_ok=True)
+    if not resume:
+        save()  # step 0: from the first moment on, the run folder holds a checkpoint to resume
     log_path = out / "metrics.jsonl"
+
+    def log(step: int, logs: dict, sps: float) -> None:
+        # metrics.jsonl, the evaluations and the sample GIFs, on their schedules
+        record = None
+        if step % train_cfg.log_every == 0 or step == train_cfg.steps:
+            record = {
+                "step": step,
+                **{k: round(v, 5) for k, v in logs.items()},
+                "steps_per_s": round(sps, 4),
+                "data_frac": round(data_s / (time.perf_counter() - t_start), 4),
+                "wall_s": round(time.perf_counter() - t_start, 1),
+            }
+        if step % train_cfg.eval_every == 0 or step == train_cfg.steps:
+            model.eval()
+            record = {**(record or {"step": step}), **evaluate(model, test)}
+        if record is not None:
+            with open(log_path, "a") as fh:
+                fh.write(json.dumps(record) + "\n")
+        if (step % train_cfg.sample_every == 0 or step == train_cfg.steps) and not model_cfg.forward_inverse:
+            write_samples(model, test, out / "samples", step)
+
     t_start, steps_done, logs, data_s = time.perf_counter(), 0, {}, 0.0
     fields = (
         "loss {task.fields[loss]:.1f} rec {task.fields[rec]:.1f} KLz {task.fields[kl_z]:.2f} "
@@ -200,7 +289,7 @@ def train(
         kl_z=0.0,
         kl_nu=0.0,
         sps=0.0,
-    ) as bar:
+    ) as bar, StopSignals() as stop:
         bar.advance(step)
         while step < train_cfg.steps:
             model.train()
@@ -209,7 +298,7 @@ def train(
             batch, actions = to_tensor(frames, dev), torch.from_numpy(actions).to(dev)
             data_s += time.perf_counter() - t_data
             # forward is the loss, so DDP's hooks run; only the labeled baselines see actions.
-            loss, logs = net(batch, step, actions if model_cfg.labeled else None)
+            loss, logs = net(batch, actions if model_cfg.labeled else None)
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
             for group in opt.param_groups:
@@ -222,30 +311,16 @@ def train(
             steps_done += 1
             sps = steps_done / (time.perf_counter() - t_start)
             bar.advance(1, loss=logs["loss"], rec=logs["rec"], kl_z=logs["kl_z"], kl_nu=logs.get("kl_nu", 0.0), sps=sps)
-            if step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps:
-                # Every rank's RNG and sampler state, so that a resumed run continues each shard.
-                ranks = _gather({"rng": _rng_state(), "sampler": sampler.rng.bit_generator.state}, world)
-                if is_main:
-                    save_checkpoint(last, model, config, opt, {"step": step, "world": world, "ranks": ranks})
-            if not is_main:
-                continue
-            record = None
-            if step % train_cfg.log_every == 0 or step == train_cfg.steps:
-                record = {
-                    "step": step,
-                    **{k: round(v, 5) for k, v in logs.items()},
-                    "steps_per_s": round(sps, 4),
-                    "data_frac": round(data_s / (time.perf_counter() - t_start), 4),
-                    "wall_s": round(time.perf_counter() - t_start, 1),
-                }
-            if step % train_cfg.eval_every == 0 or step == train_cfg.steps:
-                model.eval()
-                record = {**(record or {"step": step}), **evaluate(model, test)}
-            if record is not None:
-                with open(log_path, "a") as fh:
-                    fh.write(json.dumps(record) + "\n")
-            if (step % train_cfg.sample_every == 0 or step == train_cfg.steps) and not model_cfg.forward_inverse:
-                write_samples(model, test, out / "samples", step)
+            scheduled = step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps
+            if scheduled:
+                save()
+            if is_main:
+                log(step, logs, sps)
+            signum = stop.agreed(world)
+            if signum:
+                if not scheduled:
+                    save()
+                raise Interrupted(signum, step, last)
 
     if world > 1:
         dist.barrier()
@@ -298,5 +373,4 @@ def write_samples(model: CLASP, split: Split | BairSplit, folder: Path, step: in
         rows = [model.generate(x[:, : cfg.n_cond], z) for z in (z_post, noise)]
     truth = x[:, cfg.n_cond :]
     grid = torch.cat([torch.cat(list(v), dim=-1) for v in (truth, *rows)], dim=-2)  # (T, 3, rows·S, nS)
-    video = (grid.movedim(1, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
-    write_video(folder / f"step_{step:06d}.gif", video, fps=4)
+    write_video(folder / f"step_{step:06d}.gif", to_frames(grid), fps=4)

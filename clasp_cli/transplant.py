@@ -1,61 +1,56 @@
-"""Trajectory transplantation: the motion of a donor video, rolled out from a recipient's frames."""
+"""`clasp transplant DONOR RECIPIENT`: a donor video's motion rolled out from a recipient's frames,
+written as a video, with the detected angles in its JSON."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import torch
 
-from clasp_cli.data.dataset import Split
-from clasp_cli.eval.angle import detect_angles, error_report
-from clasp_cli.eval.latent import to_tensor
-from clasp_cli.model.clasp import CLASP
-
-
-@torch.no_grad()
-def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray) -> np.ndarray:
-    """Donor (B, T, S, S, 3) and recipient (B, K, S, S, 3) uint8 → (B, T-1, S, S, 3) uint8.
-
-    z is the posterior mean of each consecutive donor pair; the rollout starts from the
-    recipient's frames (the last one is the starting state) and never sees a donor frame.
-    """
-    device = next(model.parameters()).device
-    z = model.posterior_means(to_tensor(donor, device))
-    out = model.generate(to_tensor(recipient, device), z)
-    return (out.movedim(-3, -1).clamp(0, 1) * 255 + 0.5).byte().cpu().numpy()
+from clasp_cli.device import threads
+from clasp_cli.errors import ClaspError
+from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles
+from clasp_cli.eval.tables import rounded
+from clasp_cli.media import fit_size, read_frames, write_video
+from clasp_cli.model.inference import transplant
+from clasp_cli.model.store import load
 
 
-def transplant_eval(
-    model: CLASP,
-    split: Split,
-    n: int = 100,
-    steps: int = 10,
-    seed: int = 0,
-    method: str | None = None,
-    donor_split: Split | None = None,
+def nothing_seen(path: Path, what: str) -> str:
+    """The note for an input in which the detector finds no agent: the model will invent one."""
+    return f"no arm detected in the {what} {path}: the model draws what it expects, not what is there"
+
+
+@threads(1)  # small work: one thread (clasp_cli.device.threads)
+def transplant_files(
+    donor: Path, recipient: Path, checkpoint: str | None, out: Path, side_by_side: bool, device: str
 ) -> dict:
-    """Mean absolute angle error of transplants between different sequences of `split` (or from
-    donors of `donor_split`, e.g. the training arms, onto recipients of `split`).
-
-    Target angle of output frame t: the recipient's true start angle plus the donor's true
-    rotations up to t; the output's angle is read by the angle detector (`method`, default the
-    split's own).
-    """
-    src = split if donor_split is None else donor_split
-    steps = min(steps, split.frames.shape[1] - 1, src.frames.shape[1] - 1)
-    rng = np.random.default_rng(seed)
-    donors = rng.integers(0, len(src), n)
-    # a recipient is never its own donor
-    if donor_split is None:
-        recipients = (donors + rng.integers(1, len(split), n)) % len(split)
-    else:
-        recipients = rng.integers(0, len(split), n)
-    outs = []
-    for lo in range(0, n, 50):
-        d, r = donors[lo : lo + 50], recipients[lo : lo + 50]
-        donor_frames = np.stack([src.frames[i, : steps + 1] for i in d])
-        outs.append(transplant(model, donor_frames, np.stack([split.frames[i, :1] for i in r])))
-    out = np.concatenate(outs)
-    lengths = np.repeat(split.arm_length_px()[recipients], steps)
-    detected = detect_angles(out.reshape(-1, *out.shape[2:]), method or split.detector, lengths).reshape(n, steps)
-    target = split.angles[recipients, :1] + np.cumsum(src.actions[donors, :steps], axis=1)
-    return error_report(detected, target)
+    """Transplant a donor video's motion onto a recipient; write the video, return its JSON."""
+    model, path = load(checkpoint, device, "latent")
+    size = model.cfg.image_size
+    notes: list[str] = []
+    d = fit_size(read_frames(donor), size, "donor", notes)
+    if len(d) < 2:
+        raise ClaspError(f"donor {donor} has {len(d)} frame; a motion needs at least 2")
+    r = fit_size(read_frames(recipient), size, "recipient", notes)
+    result = transplant(model, d[None], r[None])[0]
+    video = np.concatenate([r[-1:], result])  # the recipient's starting frame, then one per donor step
+    if side_by_side:
+        video = np.concatenate([d, video], axis=2)
+    write_video(out, video)
+    doc = {"checkpoint": str(path), "out": str(out), "frames": int(len(video))}
+    method = checkpoint_detector(path)
+    if method is not None:
+        angles = detect_angles(np.concatenate([r[-1:], result]), method)
+        donor_angles = detect_angles(d, method)
+        if np.isnan(angles[0]):
+            notes.append(nothing_seen(recipient, "recipient"))
+        if np.isnan(donor_angles).all():
+            notes.append(nothing_seen(donor, "donor"))
+        doc.update(
+            detector=method,
+            angles=rounded(angles),
+            rotation_per_step=rounded(angle_diff(angles[1:], angles[:-1])),
+            donor_rotation_per_step=rounded(angle_diff(donor_angles[1:], donor_angles[:-1])),
+        )
+    return {**doc, "notes": notes}

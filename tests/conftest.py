@@ -47,31 +47,31 @@ def tiny_checkpoint(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) 
 def tiny_mapped(tiny_checkpoint: Path, tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A copy of tiny_checkpoint with action maps fit on 4 labeled sequences."""
     from clasp_cli.model.maps import MapFit
-    from clasp_cli.tasks import fit_map_files
+    from clasp_cli.model.grounding import fit_map_files
 
     out = tmp_path_factory.mktemp("maps") / "tiny-mapped"
     fit_map_files(str(tiny_checkpoint), tiny_plain, 4, out, 2, MapFit(steps=50), "cpu")
     return out
 
 
-def _tiny_labeled_run(data: Path, out: Path, **flags: bool) -> Path:
+def _tiny_labeled_run(data: Path, out: Path, kind: str) -> Path:
     from clasp_cli.model.config import ModelConfig
     from clasp_cli.train import train
 
-    train(data, out, ModelConfig(**TINY, **flags), replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
+    train(data, out, ModelConfig(**TINY, kind=kind), replace(TINY_TRAIN, labeled=4), device="cpu", show_progress=False)
     return out / "last"
 
 
 @pytest.fixture(scope="session")
 def tiny_supervised(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-step supervised (Oh et al.) run on 4 labeled sequences: its last/ checkpoint."""
-    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-sup", supervised=True)
+    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-sup", kind="supervised")
 
 
 @pytest.fixture(scope="session")
 def tiny_agrawal(tiny_plain: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-step forward/inverse (Agrawal et al.) run on 4 labeled sequences: its last/ checkpoint."""
-    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-agrawal", forward_inverse=True)
+    return _tiny_labeled_run(tiny_plain, tmp_path_factory.mktemp("runs") / "tiny-agrawal", kind="agrawal")
 
 
 def run_cli(*args: object) -> Result:

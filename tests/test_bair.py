@@ -122,7 +122,7 @@ def test_commands_on_a_bair_checkpoint(tiny_bair: Path, tmp_path: Path) -> None:
     )
     ckpt = tmp_path / "run" / "last"
     assert json.loads((ckpt / "config.json").read_text())["data"]["dataset"] == "bair"
-    res = run("fit-map", "--checkpoint", ckpt, "--data", tiny_bair, "--labeled", 4, "--heldout", 2, "--steps", 20)
+    res = run("fit-map", "--checkpoint", ckpt, "--data", tiny_bair, "--labeled", 4, "--heldout", 2, "--map-steps", 20)
     assert res.exit_code == 0, res.output
     doc = json.loads((ckpt / "map.json").read_text())
     assert doc["u_dim"] == 2 and len(doc["action_range"][0]) == 2 and "act_mean_abs_err" in doc["heldout"]

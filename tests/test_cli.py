@@ -55,7 +55,7 @@ def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
 
 def test_bad_inputs_fail_in_one_line(tmp_path: Path, tiny_plain: Path) -> None:
     one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--variant", "neon"), "unknown variant")
-    one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--train", "0"), "must be > 0")
+    one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--train", "0"), "--train must be in [1, 1e+09], got 0")
     one_line_error(run("gen-data", "--out", str(tiny_plain), "--train", "1", "--test", "1"), "not empty")
     assert not (tmp_path / "x").exists()
     (tmp_path / "notes.txt").write_text("hi")
@@ -116,37 +116,24 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
         "0.5",
         "--beta-nu",
         "0.25",
-        "--independence",
-        "3",
-        "--independence-warmup",
-        "7",
-        "--comp-prefix",
-        "--no-comp-indicator",
-        "--teacher-posterior",
+        "--objective",
+        "paper",
         "--model",
         "baseline",
         "--lr",
         "0.001",
         "--lr-drop-step",
         "60",
-        "--beta-warmup",
-        "9",
-        "--motion-weight",
-        "2.5",
         "--skips",
-        "--skip-source",
-        "median",
         "--eval-every",
         "100",
     )
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "last" / "config.json").read_text())
     m, t = doc["model"], doc["train"]
-    assert (m["beta_z"], m["beta_nu"], m["independence"], m["independence_warmup"]) == (0.5, 0.25, 3.0, 7)
-    assert m["comp_prefix"] is True and m["comp_indicator"] is False and m["composable"] is False
-    assert m["teacher_posterior"] is True
+    assert (m["beta_z"], m["beta_nu"], m["kind"], m["skips"]) == (0.5, 0.25, "baseline", True)
+    assert m["comp_indicator"] is True and m["teacher_posterior"] is False  # the paper's objective
     assert (t["steps"], t["batch_size"], t["lr"], t["lr_drop_step"]) == (1, 2, 0.001, 60)
-    assert (m["beta_warmup"], m["motion_weight"], m["skips"], m["skip_source"]) == (9, 2.5, True, "median")
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r2"), "--model", "svg"), "unknown model")
-    one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"), "must be > 0")
+    one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"), "--steps must be in [1, 1e+09], got 0")

@@ -101,8 +101,14 @@ def test_non_empty_out_needs_overwrite(tmp_path: Path) -> None:
     with pytest.raises(ClaspError, match="not empty"):
         generate(small(), out, workers=1, show_progress=False)
     assert (out / "keep.txt").exists()
-    generate(small(), out, workers=1, overwrite=True, show_progress=False)
-    assert not (out / "keep.txt").exists() and (out / "manifest.json").exists()
+    # --overwrite replaces a dataset gen-data wrote, never a folder of someone else's files
+    with pytest.raises(ClaspError, match="holds files gen-data did not write"):
+        generate(small(), out, workers=1, overwrite=True, show_progress=False)
+    assert (out / "keep.txt").read_text() == "mine"
+    (out / "keep.txt").unlink()
+    generate(small(), out, workers=1, show_progress=False)
+    generate(small(seed=9), out, workers=1, overwrite=True, show_progress=False)
+    assert json.loads((out / "manifest.json").read_text())["seed"] == 9
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder left behind
 
 

@@ -3,9 +3,10 @@ import math
 import pytest
 import torch
 
-from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.config import ModelConfig
-from clasp_cli.model.networks import kernel_alignment, kl_std_normal
+from clasp_cli.model.clasp import CLASP, reconstruction
+from clasp_cli.model.config import ModelConfig, _upgrade, build_config
+from clasp_cli.model.forward_inverse import ForwardInverse
+from clasp_cli.model.networks import kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -14,36 +15,68 @@ def frames(b: int = 2, t: int = 5) -> torch.Tensor:
     return torch.rand(b, t, 3, 64, 64)
 
 
-@pytest.mark.parametrize("composable", [True, False])
-def test_loss_is_finite_and_reports_its_parts(composable: bool) -> None:
+@pytest.mark.parametrize("kind", ["clasp", "baseline"])
+def test_loss_is_finite_and_reports_its_parts(kind: str) -> None:
     torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, composable=composable, comp_len=2))
+    m = CLASP(ModelConfig(**TINY, kind=kind, comp_len=2))
     loss, logs = m.loss(frames())
     assert math.isfinite(loss.item())
-    assert ("kl_nu" in logs) == composable and ("rec_comp" in logs) == composable
+    assert ("kl_nu" in logs) == (kind == "clasp") and ("rec_comp" in logs) == (kind == "clasp")
     loss.backward()
-    assert all(p.grad is not None for n, p in m.named_parameters() if not n.startswith("adversary"))
+    assert all(p.grad is not None for p in m.parameters())
 
 
-def test_prefix_composition_decodes_every_cth_latent_from_frame_0() -> None:
+def test_composition_decodes_frame_jC_from_frame_0() -> None:
+    """L_comp compares the composition of z_1..z_jC, decoded in one step from frame 0, with frame jC."""
+    m = CLASP(ModelConfig(**TINY, comp_len=4))
+    assert m.composition_targets(15) == [4, 8, 12]
+    assert m.composition_targets(13) == [4, 8, 12]
+    assert m.composition_targets(12) == [4, 8]
+    assert CLASP(ModelConfig(**TINY, kind="baseline")).composition_targets(15) == []
+    # frame 0 is the one it decodes from: changing frame jC changes L_comp, changing frame 1 does not
     torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, comp_len=2, comp_prefix=True))
-    z = torch.randn(3, 4, 10)
-    qs = m.compose_prefix(z, 2, 2)
-    assert len(qs) == 2 and qs[0][0].shape == (3, 10)
-    loss, logs = m.loss(frames(3))
-    assert math.isfinite(loss.item()) and "rec_comp" in logs
+    m = CLASP(ModelConfig(**TINY, comp_len=2)).eval()
+    x = frames(2, 5)
+    with torch.no_grad():
+        g, skips = m.encode(x)
+        z = m.infer(g)[0]
+
+        def comp(frames_: torch.Tensor, g_: torch.Tensor) -> float:
+            torch.manual_seed(1)
+            return m.composition_term(frames_, g_, skips, z)[0].item()
+
+        base = comp(x, g)
+        moved_target, moved_other = x.clone(), x.clone()
+        moved_target[:, 2] = 0.0  # frame jC = 2 is compared
+        moved_other[:, 1] = 0.0
+        assert comp(moved_target, g) != base and comp(moved_other, g) == base
+        g_from, g_other = g.clone(), g.clone()
+        g_from[:, 0] += 1.0  # the encoding of frame 0 is decoded from
+        g_other[:, 1:] += 1.0
+        assert comp(x, g_from) != base and comp(x, g_other) == base
+        # and the ν that decodes it composes exactly the C latents before it
+        assert len(m.compose(z, [2, 4])) == 2 and m.compose(z, [2, 4])[0][0].shape == (2, 10)
+
+
+def test_the_loss_is_its_named_terms() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, comp_len=2)).eval()
+    x = frames(2, 5)
+    torch.manual_seed(3)
+    loss, logs = m.loss(x, n_cond=2)
+    want = logs["rec"] + m.cfg.beta_z * logs["kl_z"] + logs["rec_comp"] + m.cfg.beta_nu * logs["kl_nu"]
+    assert loss.item() == pytest.approx(want, rel=1e-5)
+    assert reconstruction(x, x).item() == 0.0
 
 
 def test_teacher_posterior_keeps_rollout_gradients_out_of_the_posterior() -> None:
-    torch.manual_seed(0)
     x = frames(2)
     grads = {}
     for flag in (False, True):
         torch.manual_seed(0)
-        m = CLASP(ModelConfig(**TINY, composable=False, teacher_posterior=flag))
+        m = CLASP(ModelConfig(**TINY, kind="baseline", teacher_posterior=flag))
         loss, _ = m.loss(x, n_cond=1)  # one conditioning frame: every step is a rollout step
-        (loss - m.cfg.beta_z * 0).backward()
+        loss.backward()
         grads[flag] = m.posterior.net[0].weight.grad.abs().sum().item()
     assert grads[False] > 0
     # only the KL term reaches q(z) now, which is far smaller than the reconstruction's pull
@@ -51,7 +84,7 @@ def test_teacher_posterior_keeps_rollout_gradients_out_of_the_posterior() -> Non
 
 
 def test_baseline_is_the_same_class_without_the_composer() -> None:
-    clasp, base = CLASP(ModelConfig(**TINY)), CLASP(ModelConfig(**TINY, composable=False))
+    clasp, base = CLASP(ModelConfig(**TINY)), CLASP(ModelConfig(**TINY, kind="baseline"))
     assert hasattr(clasp, "composer") and not hasattr(base, "composer")
     assert type(clasp) is type(base)
 
@@ -71,22 +104,6 @@ def test_generator_never_sees_frames_after_conditioning() -> None:
     assert not torch.allclose(m.generate(x[:, :1], z + 1.0), a)
 
 
-def test_independence_penalty_is_reported_and_differentiable() -> None:
-    torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, independence=5.0))
-    loss, logs = m.loss(frames(4))
-    assert 0.0 <= logs["dep"] <= 1.0
-    loss.backward()
-
-
-def test_kernel_alignment_separates_dependence_from_independence() -> None:
-    torch.manual_seed(0)
-    a = torch.randn(300, 3)
-    assert kernel_alignment(a, torch.randn(300, 5)) < 0.05
-    assert kernel_alignment(a, torch.cat([a.sin(), 10 * a], dim=1)) > 0.5
-    assert kernel_alignment(a, 100 * a) == pytest.approx(1.0, abs=1e-4)
-
-
 def test_kl_of_standard_normal_is_zero() -> None:
     mu, logvar = torch.zeros(3, 10), torch.zeros(3, 10)
     assert torch.allclose(kl_std_normal(mu, logvar), torch.zeros(3))
@@ -95,7 +112,7 @@ def test_kl_of_standard_normal_is_zero() -> None:
 
 def test_supervised_model_learns_from_actions_and_needs_them() -> None:
     torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, supervised=True))
+    m = CLASP(ModelConfig(**TINY, kind="supervised"))
     x, u = frames(), torch.rand(2, 4) * 40
     assert not hasattr(m, "posterior") and not hasattr(m, "composer")
     with pytest.raises(ValueError, match="action labels"):
@@ -111,26 +128,38 @@ def test_supervised_model_learns_from_actions_and_needs_them() -> None:
     assert a.shape == (2, 3, 3, 64, 64) and (a - b).abs().max() > 0  # the action changes the prediction
 
 
-def test_beta_warmup_ramps_the_kl_weight_from_zero() -> None:
-    m = CLASP(ModelConfig(**TINY, composable=False, beta_z=1.0, beta_warmup=100)).eval()
-    x = frames()
-    for step, weight in ((0, 0.0), (50, 0.5), (100, 1.0), (400, 1.0)):
-        torch.manual_seed(0)
-        loss, logs = m.loss(x, step=step, n_cond=2)
-        assert loss.item() == pytest.approx(logs["rec"] + weight * logs["kl_z"], rel=1e-5)
+def test_both_model_families_implement_the_planning_interface() -> None:
+    torch.manual_seed(0)
+    x = frames(1, 2)
+    for model, drive in (
+        (CLASP(ModelConfig(**TINY)).eval(), torch.randn(6, 3, 10)),
+        (ForwardInverse(ModelConfig(**TINY, kind="agrawal")).eval(), torch.rand(6, 3) * 40),
+    ):
+        state = model.observe(x)
+        phi, decode = model.imagine(state, drive, lambda f: model.encoder(f)[0])
+        assert phi.shape == (6, 16)
+        if decode is not None:
+            assert decode(2).shape == (3, 3, 64, 64)
 
 
-def test_median_skips_come_from_the_conditioning_frames_median() -> None:
-    m = CLASP(ModelConfig(**TINY, skips=True, skip_source="median")).eval()
-    x = frames(2, 5)
-    with torch.no_grad():
-        _, skips = m.encode(x, n_cond=3)
-        want = m.encoder(x[:, :3].median(dim=1).values)[1]
-        for got, ref in zip(skips, want, strict=True):
-            torch.testing.assert_close(got, ref)
-        # the frames after the conditioning ones do not change the skips
-        y = x.clone()
-        y[:, 3:] = 0.0
-        assert all(torch.equal(a, b) for a, b in zip(m.encode(y, n_cond=3)[1], skips, strict=True))
-    loss, _ = m.train().loss(x, n_cond=3)
-    loss.backward()
+def test_the_defaults_are_the_shipped_objective_and_the_paper_is_a_named_one() -> None:
+    shipped, _ = build_config()
+    assert shipped == ModelConfig() and shipped.beta_z == 1.0 and shipped.teacher_posterior
+    paper, _ = build_config(objective="paper")
+    assert paper.beta_z == 1e-2 and paper.comp_indicator and not paper.teacher_posterior
+    _, train = build_config("paper", steps=7)
+    assert train.steps == 7 and train.lr == 2e-4
+    with pytest.raises(ValueError, match="unknown model"):
+        build_config(kind="vae")
+
+
+def test_older_configs_are_read_and_removed_experiments_refused() -> None:
+    old = {"composable": False, "supervised": False, "forward_inverse": False, "comp_prefix": True, "independence": 0.0}
+    assert _upgrade(dict(old)) == {"kind": "baseline"}
+    assert _upgrade({"supervised": True})["kind"] == "supervised"
+    with pytest.raises(ValueError, match="motion_weight"):
+        ModelConfig.from_dict({"motion_weight": 10.0})
+    with pytest.raises(ValueError, match="z_dim"):
+        ModelConfig.from_dict({"z_dim": 0})
+    with pytest.raises(ValueError, match="beta_z"):
+        ModelConfig.from_dict({"beta_z": float("nan")})

@@ -11,7 +11,7 @@ from clasp_cli.cli import app
 from clasp_cli.eval.angle import angle_diff
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.maps import load_maps
-from clasp_cli.packaged import resolve_checkpoint
+from clasp_cli.model.store import resolve_checkpoint
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 runner = CliRunner()
@@ -31,9 +31,7 @@ runner = CliRunner()
 def test_packaged_checkpoints_load_with_their_bars(name: str) -> None:
     path = resolve_checkpoint(name)
     model, doc = load_model(path)
-    assert model.cfg.composable == name.endswith("clasp") or model.cfg.labeled
-    assert model.cfg.supervised == (name == "reacher-supervised")
-    assert model.cfg.forward_inverse == (name == "reacher-agrawal")
+    assert model.cfg.kind == name.removeprefix("reacher-").split("-")[-1]
     metrics = json.loads((path / "metrics.json").read_text())
     assert metrics["commands"]["train"].startswith("clasp train")
     assert (path / "model.safetensors").stat().st_size < 20 * 2**20

@@ -27,7 +27,7 @@ def test_fit_map_writes_the_map_beside_a_copy_and_leaves_the_model_frozen(
         out,
         "--heldout",
         2,
-        "--steps",
+        "--map-steps",
         20,
         "--json",
         tmp_path / "f.json",
@@ -79,7 +79,7 @@ def test_predict_writes_the_start_frame_then_one_frame_per_action(
         tiny_mapped,
         "--out",
         tmp_path / "s.png",
-        "--side-by-side",
+        "--truth",
         tiny_plain / "preview" / "seq_001.mp4",
         "--json",
         tmp_path / "s.json",
@@ -101,7 +101,7 @@ def test_predict_bad_inputs_fail_in_one_line_and_write_nothing(
         (["--actions", "10,50", "--checkpoint", tiny_mapped], "outside the trained range [0, 40]"),
         (["--actions", "", "--checkpoint", tiny_mapped], "--actions is empty"),
         (["--actions", "10", "--checkpoint", tiny_checkpoint], "clasp fit-map"),
-        (["--actions", "10", "--checkpoint", tiny_mapped, "--side-by-side", start], "at least 2"),
+        (["--actions", "10", "--checkpoint", tiny_mapped, "--truth", start], "at least 2"),
     ]
     for extra, message in cases:
         res = run("predict", start, "--out", out, *extra)
@@ -149,7 +149,7 @@ def test_predict_evaluation_mode_gives_table_1_rows(
 
 def test_supervised_model_needs_no_map_and_refuses_one(tiny_plain: Path, tiny_supervised: Path, tmp_path: Path) -> None:
     cfg = json.loads((tiny_supervised / "config.json").read_text())
-    assert cfg["model"]["supervised"] and cfg["train"]["labeled"] == 4
+    assert cfg["model"]["kind"] == "supervised" and cfg["train"]["labeled"] == 4
     assert cfg["model"]["action_scale"] == 40.0
     res = run("fit-map", "--checkpoint", tiny_supervised, "--data", tiny_plain, "--labeled", 3)
     assert res.exit_code == 2 and "needs no map" in res.stderr

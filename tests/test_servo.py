@@ -7,10 +7,11 @@ import torch
 from conftest import run_cli as run
 
 from clasp_cli.errors import ClaspError
-from clasp_cli.features import Features, cosine_distance, load_vgg16, vgg16_features
+from clasp_cli.plan.features import Features, cosine_distance, load_vgg16, vgg16_features
 from clasp_cli.media import read_frames, write_image
 from clasp_cli.model.checkpoint import load_model
-from clasp_cli.servo import CEMConfig, angular_distance, episode_setup
+from clasp_cli.plan.cem import CEMConfig
+from clasp_cli.plan.servo import angular_distance, episode_setup
 from clasp_cli.sim.reacher import Reacher
 
 
@@ -37,9 +38,9 @@ def test_servo_executes_t_steps_and_writes_video_plan_and_json(
         tiny_mapped,
         "--out",
         out,
-        "--plan-out",
+        "--plot",
         plan,
-        "--steps",
+        "--control-steps",
         3,
         "--horizon",
         2,
@@ -70,7 +71,7 @@ def test_servo_bad_inputs(tiny_checkpoint: Path, tiny_mapped: Path, goal_png: Pa
         0,
         "--checkpoint",
         tiny_mapped,
-        "--steps",
+        "--control-steps",
         1,
         "--horizon",
         1,
@@ -90,7 +91,7 @@ def test_servo_bad_inputs(tiny_checkpoint: Path, tiny_mapped: Path, goal_png: Pa
         110,
         "--checkpoint",
         tiny_mapped,
-        "--steps",
+        "--control-steps",
         1,
         "--horizon",
         1,
@@ -99,7 +100,9 @@ def test_servo_bad_inputs(tiny_checkpoint: Path, tiny_mapped: Path, goal_png: Pa
         "--json",
         tmp_path / "c.json",
     )
-    assert res.exit_code == 0 and "planning toward it" in json.loads((tmp_path / "c.json").read_text())["notes"][0]
+    # 1 step of at most 40° cannot reach a goal 350° away: planned toward, and the exit code says so
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert res.exit_code == 3 and doc["reachable"] is False and "cannot be reached" in doc["notes"][0]
     res = run("servo", "--goal", goal_png, "--start", blank, "--checkpoint", tiny_mapped, "--out", tmp_path / "d.mp4")
     assert res.exit_code == 2 and "no arm detected in the start image" in res.stderr
     assert not (tmp_path / "d.mp4").exists()
@@ -113,7 +116,7 @@ def test_servo_evaluation_mode_gives_table_2_rows(
     ckpts = [a for c in (tiny_mapped, tiny_supervised, tiny_agrawal) for a in ("--checkpoint", c)]
     fig = tmp_path / "fig6.png"
     res = run(
-        "servo", "--episodes", 3, *ckpts, "--steps", 2, "--horizon", 2, "--json", tmp_path / "t.json", "--plot", fig
+        "servo", "--episodes", 3, *ckpts, "--control-steps", 2, "--horizon", 2, "--json", tmp_path / "t.json", "--plot", fig
     )
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "t.json").read_text())
@@ -160,7 +163,7 @@ def test_the_forward_inverse_model_plans_but_cannot_predict_video(
     tiny_plain: Path, tiny_agrawal: Path, goal_png: Path, tmp_path: Path
 ) -> None:
     cfg = json.loads((tiny_agrawal / "config.json").read_text())
-    assert cfg["model"]["forward_inverse"] and cfg["train"]["labeled"] == 4
+    assert cfg["model"]["kind"] == "agrawal" and cfg["train"]["labeled"] == 4
     res = run(
         "servo",
         "--goal",
@@ -169,11 +172,11 @@ def test_the_forward_inverse_model_plans_but_cannot_predict_video(
         60,
         "--checkpoint",
         tiny_agrawal,
-        "--steps",
+        "--control-steps",
         2,
         "--out",
         tmp_path / "s.gif",
-        "--plan-out",
+        "--plot",
         tmp_path / "p.png",
         "--json",
         tmp_path / "s.json",

@@ -1,8 +1,10 @@
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -42,6 +44,7 @@ def test_training_writes_a_loadable_checkpoint_and_metrics(tiny_plain: Path, tmp
     train(tiny_plain, out, ModelConfig(**TINY), tcfg(eval_every=4, sample_every=4), device="cpu", show_progress=False)
     lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in lines] == [1, 2, 3, 4]
+    assert json.loads((out / "last" / "config.json").read_text())["step"] == 4
     assert "latent" in lines[-1] and "pc1_pearson_u" in lines[-1]["latent"]
     assert (out / "samples" / "step_000004.gif").stat().st_size > 0
     model, doc = load_model(out / "last")
@@ -64,7 +67,7 @@ def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path, one_thr
     straight, split = tmp_path / "straight", tmp_path / "split"
     train(tiny_plain, straight, ModelConfig(**TINY), tcfg(steps=4), device="cpu", show_progress=False)
     train(tiny_plain, split, ModelConfig(**TINY), tcfg(steps=2), device="cpu", show_progress=False)
-    train(tiny_plain, split, ModelConfig(**TINY), tcfg(steps=4), device="cpu", resume=True, show_progress=False)
+    train(None, split, ModelConfig(**TINY), tcfg(), device="cpu", resume=True, show_progress=False, steps_override=4)
     a, b = weights(straight), weights(split)
     assert a.keys() == b.keys()
     for k in a:
@@ -76,16 +79,7 @@ def test_resume_continues_the_same_run(tiny_plain: Path, tmp_path: Path, one_thr
 def test_resume_may_lower_the_learning_rate(tiny_plain: Path, tmp_path: Path) -> None:
     run = tmp_path / "anneal"
     train(tiny_plain, run, ModelConfig(**TINY), tcfg(steps=2), device="cpu", show_progress=False)
-    train(
-        tiny_plain,
-        run,
-        ModelConfig(**TINY),
-        tcfg(steps=3),
-        device="cpu",
-        resume=True,
-        show_progress=False,
-        lr_override=1e-5,
-    )
+    train(None, run, ModelConfig(), tcfg(), resume=True, show_progress=False, lr_override=1e-5, steps_override=3)
     doc = json.loads((run / "last" / "config.json").read_text())
     trainer = json.loads((run / "last" / "trainer.json").read_text())
     assert doc["train"]["lr"] == 1e-5 and trainer["step"] == 3
@@ -97,7 +91,7 @@ def test_learning_rate_drops_once() -> None:
 
     cfg = TrainConfig(lr=1e-3, lr_drop_step=10, lr_drop_factor=0.1)
     assert [lr_at(cfg, s) for s in (0, 9, 10, 99)] == [1e-3, 1e-3, pytest.approx(1e-4), pytest.approx(1e-4)]
-    assert lr_at(TrainConfig(lr=1e-3), 10**6) == 1e-3
+    assert lr_at(TrainConfig(lr=1e-3, lr_drop_step=0), 10**6) == 1e-3
 
 
 def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
@@ -106,8 +100,8 @@ def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     calls = {"n": 0}
     real = CLASP.loss
 
-    def poisoned(self, frames, n_cond=None, step=0, actions=None):
-        loss, logs = real(self, frames, n_cond, step, actions)
+    def poisoned(self, frames, n_cond=None, actions=None):
+        loss, logs = real(self, frames, n_cond, actions)
         calls["n"] += 1
         if calls["n"] >= 2:
             loss, logs = loss * float("nan"), {**logs, "loss": float("nan")}
@@ -144,7 +138,7 @@ def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_pat
         f"tiny = {TINY!r}\n"
         "train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=int(sys.argv[3]),"
         " batch_size=2, log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=1), device='cpu',"
-        " resume=sys.argv[4] == '1', show_progress=False)\n"
+        " resume=sys.argv[4] == '1', show_progress=False, steps_override=int(sys.argv[3]))\n"
     )
     out = tmp_path / "ddp"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -177,31 +171,133 @@ def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_pat
     assert steps == [1, 2, 3]  # only rank 0 writes
 
 
-def test_warm_start_adds_skips_that_change_nothing_at_first(
-    tiny_checkpoint: Path, tiny_plain: Path, tmp_path: Path
-) -> None:
-    from clasp_cli.data.dataset import ReacherDataset
-    from clasp_cli.eval.latent import to_tensor
-    from clasp_cli.model.checkpoint import build_model, warm_start
+def test_a_new_run_holds_a_checkpoint_from_its_first_moment(tiny_plain: Path, tmp_path: Path) -> None:
+    out = tmp_path / "zero"
+    train(tiny_plain, out, ModelConfig(**TINY), tcfg(steps=1, checkpoint_every=1000), show_progress=False)
+    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == 1
 
-    old, doc = load_model(tiny_checkpoint)
-    new = build_model(ModelConfig.from_dict({**doc["model"], "skips": True}))
-    info = warm_start(new, tiny_checkpoint)
-    assert len(info["widened"]) == len(TINY["widths"]) and info["initialised"] == []
-    x = to_tensor(ReacherDataset(tiny_plain).split("test").frames[:2, :5])
-    with torch.no_grad():
-        z = old.posterior_means(x)[:, 1:]
-        torch.testing.assert_close(new.eval().generate(x[:, :2], z), old.generate(x[:, :2], z))
-    # a run started from it records where it came from
-    train(
-        tiny_plain,
-        tmp_path / "w",
-        ModelConfig(**TINY, skips=True),
-        TrainConfig(steps=1, batch_size=2),
-        show_progress=False,
-        init=tiny_checkpoint,
-    )
-    saved = json.loads((tmp_path / "w" / "last" / "config.json").read_text())
-    assert saved["init"]["from"] == str(tiny_checkpoint) and saved["init"]["copied"] > 0
-    with pytest.raises(ClaspError, match="no weight of that checkpoint fits"):
-        warm_start(torch.nn.Linear(2, 2), tiny_checkpoint)
+
+def test_resume_refuses_a_target_it_has_passed(tiny_plain: Path, tmp_path: Path) -> None:
+    run = tmp_path / "done"
+    train(tiny_plain, run, ModelConfig(**TINY), tcfg(steps=4), show_progress=False)
+    for target in (2, 4):
+        with pytest.raises(ClaspError, match="is at step 4 already; pass --steps greater than 4"):
+            train(None, run, ModelConfig(), tcfg(), resume=True, show_progress=False, steps_override=target)
+
+
+def test_resume_keeps_a_map_it_did_not_write_and_it_is_told_stale(
+    tiny_plain: Path, tmp_path: Path, one_thread: None
+) -> None:
+    from clasp_cli.model.grounding import fit_map_files
+    from clasp_cli.model.maps import MapFit
+    from clasp_cli.model.store import load_predictor
+
+    run = tmp_path / "mapped"
+    train(tiny_plain, run, ModelConfig(**TINY), tcfg(steps=2), show_progress=False)
+    fit_map_files(str(run / "last"), tiny_plain, 4, None, 2, MapFit(steps=5), "cpu")
+    (run / "last" / "my-notes.txt").write_text("mine")
+    assert load_predictor(run / "last", "cpu")[3]["notes"] == []
+    before = (run / "last" / "map.safetensors").read_bytes()
+    train(None, run, ModelConfig(), tcfg(), resume=True, show_progress=False, steps_override=4)
+    assert (run / "last" / "map.safetensors").read_bytes() == before
+    assert (run / "last" / "my-notes.txt").read_text() == "mine"
+    notes = load_predictor(run / "last", "cpu")[3]["notes"]
+    assert len(notes) == 1 and "of step 2; the model is at step 4" in notes[0]
+    assert f"clasp fit-map --checkpoint {run / 'last'} --data {tiny_plain.resolve()} --labeled 4" in notes[0]
+
+
+def test_a_swap_cut_between_its_renames_is_recovered(tiny_plain: Path, tmp_path: Path) -> None:
+    run = tmp_path / "cut"
+    train(tiny_plain, run, ModelConfig(**TINY), tcfg(steps=2), show_progress=False)
+    (run / "last").rename(run / ".last.old999")  # a kill -9 after the first rename of a swap
+    (run / ".last.tmp999").mkdir()  # and the half-written new version beside it
+    train(None, run, ModelConfig(), tcfg(), resume=True, show_progress=False, steps_override=3)
+    assert json.loads((run / "last" / "trainer.json").read_text())["step"] == 3
+    assert sorted(p.name for p in run.iterdir() if p.name.startswith(".")) == [".last.tmp999"]
+
+
+TRAIN_SCRIPT = """
+import sys
+from pathlib import Path
+import torch
+from clasp_cli.errors import Interrupted
+from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.train import train
+torch.set_num_threads(1)
+data, out, steps, resume = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+cfg = TrainConfig(steps=steps, batch_size=2, lr=1e-3, log_every=1, eval_every=10**6, sample_every=10**6,
+                  checkpoint_every=int(sys.argv[5]))
+try:
+    train(None if resume else data, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume,
+          show_progress=False, steps_override=steps if resume else None)
+except Interrupted as e:
+    print(e.step)
+    sys.exit(128 + e.signum)
+"""
+
+
+def _start(script: Path, data: Path, out: Path, steps: int, resume: bool, every: int) -> subprocess.Popen:
+    cmd = [sys.executable, str(script), str(data), str(out), str(steps), "1" if resume else "0", str(every)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_steps(out: Path, n: int, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        log = out / "metrics.jsonl"
+        if log.is_file() and len(log.read_text().splitlines()) >= n:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"training did not reach step {n}: {proc.communicate()[1][-2000:]}")
+
+
+def _interrupt(script: Path, data: Path, out: Path, sig: signal.Signals) -> int:
+    """Train in a subprocess with no scheduled checkpoint after step 0, signal it after step 3:
+    the step it says it saved."""
+    proc = _start(script, data, out, 100_000, False, 1000)
+    _wait_for_steps(out, 3, proc)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, stderr[-2000:]
+    stopped = int(stdout.strip())
+    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == stopped >= 3
+    return stopped
+
+
+def test_ctrl_c_saves_the_step_reached_and_resume_is_exact(tiny_plain: Path, tmp_path: Path, one_thread: None) -> None:
+    script = tmp_path / "train.py"
+    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
+    cut, straight = tmp_path / "cut", tmp_path / "straight"
+    target = _interrupt(script, tiny_plain, cut, signal.SIGINT) + 2
+    cfg = tcfg(steps=target, lr=1e-3, checkpoint_every=1000)
+    train(None, cut, ModelConfig(), cfg, device="cpu", resume=True, show_progress=False, steps_override=target)
+    train(tiny_plain, straight, ModelConfig(**TINY), cfg, device="cpu", show_progress=False)
+    a, b = weights(straight), weights(cut)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    steps = [json.loads(x)["step"] for x in (cut / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, target + 1))
+
+
+def test_sigterm_saves_the_step_reached(tiny_plain: Path, tmp_path: Path) -> None:
+    script = tmp_path / "train.py"
+    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
+    _interrupt(script, tiny_plain, tmp_path / "term", signal.SIGTERM)
+
+
+def test_kill_9_at_any_moment_leaves_a_checkpoint_resume_reads(tiny_plain: Path, tmp_path: Path) -> None:
+    from clasp_cli.files import recover_folder
+
+    script = tmp_path / "train.py"
+    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
+    out = tmp_path / "killed"
+    for lines in (2, 5):  # killed twice, wherever it happens to be (a swap every step)
+        proc = _start(script, tiny_plain, out, 100_000, out.exists(), 1)
+        _wait_for_steps(out, lines, proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        recover_folder(out / "last")  # what resume does first
+        load_model(out / "last")
+    step = json.loads((out / "last" / "trainer.json").read_text())["step"]
+    train(None, out, ModelConfig(), tcfg(), resume=True, show_progress=False, steps_override=step + 2)
+    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == step + 2

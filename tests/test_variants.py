@@ -8,9 +8,13 @@ from conftest import TINY, TINY_TRAIN, run_cli
 
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.data.generate import GenConfig, generate
-from clasp_cli.servo import CEMConfig
+from clasp_cli.eval.angle import detector_for
+from clasp_cli.eval.servoing import evaluate_servo
+from clasp_cli.eval.transplant import evaluate_transplant
+from clasp_cli.model.grounding import fit_map_files
+from clasp_cli.plan.cem import CEMConfig
+from clasp_cli.plan.servo import held_out_scene
 from clasp_cli.sim.backgrounds import ProceduralBackgrounds
-from clasp_cli.tasks import evaluate_servo, evaluate_transplant, fit_map_files, held_out_scene
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +39,9 @@ def tiny_bg_mapped(tiny_backgrounds: Path, tmp_path_factory: pytest.TempPathFact
     return runs / "mapped"
 
 
-def test_splits_know_their_detector(tiny_backgrounds: Path, tiny_plain: Path) -> None:
-    assert ReacherDataset(tiny_backgrounds).split("test").detector == "color"
-    assert ReacherDataset(tiny_plain).split("test").detector == "edges"
+def test_each_variant_is_measured_by_its_detector(tiny_backgrounds: Path, tiny_plain: Path) -> None:
+    assert detector_for(ReacherDataset(tiny_backgrounds).variant) == "color"
+    assert detector_for(ReacherDataset(tiny_plain).variant) == "edges"
 
 
 def test_train_turns_skips_on_for_textured_backgrounds(tiny_backgrounds: Path, tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from clasp_cli.data.bair import BairDataset
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import detector_for
+from clasp_cli.files import sha256_file
 from clasp_cli.sim.reacher import HALF_EXTENT
 
 FORMAT = "clasp-dataset"
@@ -41,15 +41,6 @@ def array_shapes(n: int, seq_len: int, size: int) -> dict[str, tuple[tuple[int, 
         "arm_half_width": ((n,), "float32"),
         "background": ((n,), "int32"),
     }
-
-
-def sha256_file(path: Path, chunk: int = 1 << 24) -> str:
-    """Hex SHA-256 of a file, streamed."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 @dataclass
@@ -72,11 +63,6 @@ class Split:
     def arm_length_px(self) -> np.ndarray:
         """Arm length of each sequence in pixels."""
         return self.arm_length * self.image_size / (2 * HALF_EXTENT)
-
-    @property
-    def detector(self) -> str:
-        """The angle-detector method that measures this variant."""
-        return detector_for(self.variant) or "edges"
 
 
 class ReacherDataset:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
-import shutil
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -30,6 +29,7 @@ from clasp_cli.data.dataset import (
 )
 from clasp_cli.data.labels import write_labels
 from clasp_cli.errors import ClaspError
+from clasp_cli.files import atomic_folder
 from clasp_cli.media import write_image, write_video
 from clasp_cli.progress import progress_bar
 from clasp_cli.sim.backgrounds import BackgroundSource, background_source
@@ -135,33 +135,43 @@ def _render_chunk(task: tuple[str, int, int]) -> int:
     return (hi - lo) * cfg.seq_len
 
 
+# What marks a folder as gen-data's own, and so replaceable with --overwrite.
+SYNTHETIC_MARK = "synthetic.json"
+
+
+def written_by_gen_data(folder: Path) -> bool:
+    """Whether a folder is a dataset that gen-data wrote (a reacher manifest, or the mark of
+    synthetic BAIR files): --overwrite replaces nothing else."""
+    manifest = folder / "manifest.json"
+    try:
+        if manifest.is_file() and json.loads(manifest.read_text()).get("format") == "clasp-dataset":
+            return True
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+        return False
+    return (folder / SYNTHETIC_MARK).is_file()
+
+
 @contextmanager
 def staged_out(out: Path, overwrite: bool) -> Iterator[Path]:
     """A fresh temporary folder beside `out` to build a dataset in; it becomes `out` when the block
-    completes, and is removed if it fails, so `out` is never half-written."""
+    completes, and is removed if it fails, so `out` is never half-written. A non-empty `out` is
+    replaced only with `overwrite`, and only if gen-data wrote it."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ClaspError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise ClaspError(f"--out {out} is not empty (pass --overwrite to replace it)")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise ClaspError(f"--out {out} is not empty (pass --overwrite to replace it)")
+        if not written_by_gen_data(out):
+            raise ClaspError(f"--out {out} holds files gen-data did not write: --overwrite replaces only a dataset")
     parent = out.resolve().parent
     if not parent.is_dir():
         raise ClaspError(f"parent folder of --out does not exist: {parent}")
-    tmp = parent / f".{out.name}.tmp{os.getpid()}"
     try:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir()
-    except OSError as e:
+        with atomic_folder(out) as tmp:
+            yield tmp
+    except PermissionError as e:
         raise ClaspError(f"--out {out} is not writable ({e.strerror})") from None
-    try:
-        yield tmp
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def generate(
@@ -231,6 +241,7 @@ def generate_bair_synthetic(out: Path, n_train: int, n_test: int, seed: int = 0,
         raise ClaspError(f"--train and --test must be > 0 (got {n_train} and {n_test})")
     with staged_out(out, overwrite) as tmp:
         counts = write_synthetic(tmp, n_train, n_test, seed=seed)
+        (tmp / SYNTHETIC_MARK).write_text(json.dumps({"format": "clasp-bair-synthetic", "seed": seed}) + "\n")
     return {"out": str(out), "dataset": "bair (synthetic)", "counts": counts}
 
 
@@ -266,3 +277,30 @@ def write_preview(ds: ReacherDataset, folder: Path, k: int) -> None:
         for t, a in enumerate(label["angles"]):
             items[f"{name}/frame_{t:02d}.png"] = {"angles": [a], "arm_length_px": label["arm_length_px"]}
     write_labels(folder / "labels.json", items, ds.image_size)
+
+
+# `clasp train --dataset reacher` with no --data trains on this dataset: gen-data's defaults.
+DEFAULT_DATASET = GenConfig()
+
+
+def clasp_home() -> Path:
+    """Where clasp keeps what it makes for the user unasked (the default dataset): $CLASP_HOME,
+    else $XDG_CACHE_HOME/clasp, else ~/.cache/clasp."""
+    if os.environ.get("CLASP_HOME"):
+        return Path(os.environ["CLASP_HOME"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clasp"
+
+
+def default_dataset_path() -> Path:
+    """Where the default reacher dataset lives."""
+    cfg = DEFAULT_DATASET
+    return clasp_home() / "datasets" / f"reacher-{cfg.variant}-seed{cfg.seed}"
+
+
+def default_dataset(show_progress: bool = True) -> Path:
+    """The default reacher dataset's folder, rendered on first use (about 3 minutes on 2 cores)."""
+    folder = default_dataset_path()
+    if not (folder / "manifest.json").is_file():
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        generate(DEFAULT_DATASET, folder, show_progress=show_progress)
+    return folder

@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
+from clasp_cli.model.checkpoint import read_config
 from clasp_cli.sim.reacher import ARM_COLOR, HALF_EXTENT, HUB_RADIUS
 
 METHODS = ("edges", "color")
@@ -176,3 +178,8 @@ def per_step_mean(err: np.ndarray) -> list[float | None]:
 def error_report(pred: np.ndarray, truth: np.ndarray) -> dict:
     """error_stats of (n, steps) angles, with the mean error of each step."""
     return {**error_stats(pred, truth), "per_step_mean": per_step_mean(angle_diff(pred, truth))}
+
+
+def checkpoint_detector(path: Path) -> str | None:
+    """The detector for what a checkpoint was trained on; None for BAIR (no angle)."""
+    return detector_for(read_config(path)["data"].get("variant", "plain"))

@@ -12,6 +12,7 @@ import torch
 from clasp_cli.data.bair import BairSplit
 from clasp_cli.data.dataset import Split
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.tensors import to_tensor
 
 
 def frame_pairs(split: Split | BairSplit, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -30,12 +31,6 @@ def frame_pairs(split: Split | BairSplit, n: int, seed: int = 0) -> tuple[np.nda
         rad = np.radians(np.array([split.angles[s, t - 1] for s, t in pairs], np.float64))
         pose = np.stack([np.cos(rad), np.sin(rad)], 1)
     return frames, u, pose
-
-
-def to_tensor(frames: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
-    """uint8 (..., S, S, 3) → float (..., 3, S, S) in [0, 1]."""
-    t = torch.from_numpy(np.require(frames, requirements=["C", "W"])).to(device)  # memmaps are read-only
-    return t.movedim(-1, -3).float().div_(255.0)
 
 
 @torch.no_grad()

@@ -5,7 +5,7 @@ CKPT/config.json          {"kind": "clasp", "model": {...ModelConfig}, "train": 
 CKPT/model.safetensors    weights and buffers
 CKPT/optimizer.safetensors + CKPT/trainer.json    only in run folders, for --resume
 ```
-Writes go to a temporary sibling folder that replaces the old one in two renames.
+Writes go to a temporary sibling folder that replaces the old one in two renames (clasp_cli.files).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.files import atomic_folder, recover_folder, sha256_file
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.forward_inverse import ForwardInverse
@@ -47,36 +48,53 @@ def _unflat_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tenso
     opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
 
 
+# What save_checkpoint writes; anything else in a checkpoint folder (a fitted map, a user's notes)
+# was written by someone else and is carried into the new version.
+WRITTEN = ("model.safetensors", "config.json", "optimizer.safetensors", "trainer.json")
+
+
 def save_checkpoint(
     path: Path,
     model: torch.nn.Module,
     config: dict,
     optimizer: torch.optim.Optimizer | None = None,
     trainer: dict | None = None,
-    extra_files: dict[str, Path] | None = None,
 ) -> None:
-    """Write a checkpoint directory atomically. `config` gets kind and model config added."""
+    """Write a checkpoint directory atomically. `config` gets kind and model config added.
+
+    Files of an existing checkpoint that this does not write (a map fitted on an older step) are
+    kept: a map's staleness is told when it is loaded, never settled by deleting it."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(tmp / "model.safetensors"))
-    doc = {"kind": "clasp", **config, "model": model.cfg.to_dict()}
-    (tmp / "config.json").write_text(json.dumps(doc, indent=2) + "\n")
-    if optimizer is not None:
-        tensors, meta = _flat_optimizer(optimizer)
-        save_file(tensors, str(tmp / "optimizer.safetensors"))
-        (tmp / "trainer.json").write_text(json.dumps({**(trainer or {}), "optimizer": meta}) + "\n")
-    for name, src in (extra_files or {}).items():
-        shutil.copy(src, tmp / name)
-    old = path.with_name(f".{path.name}.old{os.getpid()}")
-    if path.exists():
-        os.replace(path, old)
-    os.replace(tmp, path)
-    if old.exists():
-        shutil.rmtree(old)
+    recover_folder(path)
+    with atomic_folder(path) as tmp:
+        state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+        save_file(state, str(tmp / "model.safetensors"))
+        doc = {"kind": "clasp", **config, "model": model.cfg.to_dict()}
+        (tmp / "config.json").write_text(json.dumps(doc, indent=2) + "\n")
+        if optimizer is not None:
+            tensors, meta = _flat_optimizer(optimizer)
+            save_file(tensors, str(tmp / "optimizer.safetensors"))
+            (tmp / "trainer.json").write_text(json.dumps({**(trainer or {}), "optimizer": meta}) + "\n")
+        if path.is_dir():
+            for f in path.iterdir():
+                if f.name not in WRITTEN and not (tmp / f.name).exists():
+                    _carry(f, tmp / f.name)
+
+
+def _carry(src: Path, dst: Path) -> None:
+    """Bring a file (or folder) into the new version of a checkpoint: a hard link where possible."""
+    if src.is_dir():
+        shutil.copytree(src, dst)
+        return
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def model_digest(path: Path) -> str:
+    """SHA-256 of a checkpoint's weights: what a map records to tell that the model moved on."""
+    return sha256_file(Path(path) / "model.safetensors")
 
 
 def read_config(path: Path) -> dict:
@@ -103,32 +121,6 @@ def load_weights(model: torch.nn.Module, path: Path) -> None:
         model.load_state_dict(load_file(str(Path(path) / "model.safetensors")))
     except (RuntimeError, OSError, SafetensorError) as e:
         raise ClaspError(f"checkpoint {path} does not match its config ({str(e).splitlines()[0]})") from None
-
-
-@torch.no_grad()
-def warm_start(model: torch.nn.Module, path: Path) -> dict:
-    """Start `model` from another checkpoint's weights (a curriculum, e.g. the plain reacher's model
-    for the backgrounds variant). Tensors of equal shape are copied; a decoder layer that has gained
-    skip inputs (more input channels, concatenated after its own) gets the old weights for its own
-    channels and zeros for the skips, so the model starts out computing exactly what the old one did.
-    Returns what was copied, widened and left at its initialisation."""
-    src = load_file(str(Path(path) / "model.safetensors"))
-    state = model.state_dict()
-    copied, widened, fresh = [], [], []
-    for name, t in state.items():
-        s = src.get(name)
-        if s is not None and s.shape == t.shape:
-            t.copy_(s)
-            copied.append(name)
-        elif s is not None and s.dim() == 4 and s.shape[1:] == t.shape[1:] and s.shape[0] < t.shape[0]:
-            t.zero_()
-            t[: s.shape[0]] = s  # ConvTranspose2d weights are (in, out, k, k): the skips are the extra inputs
-            widened.append(name)
-        else:
-            fresh.append(name)
-    if not copied:
-        raise ClaspError(f"--init {path}: no weight of that checkpoint fits this model")
-    return {"from": str(path), "copied": len(copied), "widened": widened, "initialised": fresh}
 
 
 def build_model(cfg: ModelConfig) -> CLASP | ForwardInverse:

@@ -1,14 +1,15 @@
 """The CLASP model (paper §3.1–3.2, App. A–B): SVG-FP backbone, β-KL bottleneck, composability.
 
-One class; `composable=False` is the Denton & Fergus baseline and `supervised=True` the
-action-conditioned model after Oh et al. 2015 (the paper's upper bound), which replaces z by an
-embedding of the true action. Frames are (B, T, 3, S, S) floats in [0, 1]. z_t is the latent of
+One class for three of the four model kinds (ModelConfig.kind): `clasp`; `baseline`, Denton &
+Fergus's SVG without composition; and `supervised`, the action-conditioned model after Oh et al.
+2015 (the paper's upper bound), which replaces z by an embedding of the true action. Frames are (B, T, 3, S, S) floats in [0, 1]. z_t is the latent of
 the transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-1) are degrees.
 """
 
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -21,7 +22,6 @@ from clasp_cli.model.networks import (
     Encoder,
     GaussianMLP,
     LSTMStack,
-    kernel_alignment,
     kl_std_normal,
     mlp,
     sample,
@@ -56,16 +56,11 @@ class CLASP(nn.Module):
 
     # --- pieces -------------------------------------------------------------------------------
 
-    def encode(self, frames: torch.Tensor, n_cond: int | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """All frames in one batched call: g (B, T, g_dim) and the skip features (of frame 0, or of
-        the median of the first `n_cond` frames, the conditioning ones; default all)."""
+    def encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        """All frames in one batched call: g (B, T, g_dim) and, with skips, the first frame's features."""
         b, t = frames.shape[:2]
         g, feats = self.encoder(frames.flatten(0, 1))
-        skips = None
-        if self.cfg.skips and self.cfg.skip_source == "median":
-            skips = self.encoder(frames[:, : n_cond or t].median(dim=1).values)[1]
-        elif self.cfg.skips:
-            skips = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats]
+        skips = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats] if self.cfg.skips else None
         return g.view(b, t, -1), skips
 
     def decode(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None) -> torch.Tensor:
@@ -105,120 +100,83 @@ class CLASP(nn.Module):
             out.append(prev)
         return torch.stack(out, dim=1)
 
-    def compose(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """MLP_comp applied iteratively over C consecutive latents (B, C, z) → q(ν) (mu, logvar)."""
-        mu, logvar = self.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))
-        for i in range(2, z.shape[1]):
-            mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
-        return mu, logvar
+    def composition_targets(self, n_frames: int) -> list[int]:
+        """The frames L_comp reconstructs: jC for j = 1, 2, ... within the sequence, each decoded
+        in one generator step from frame 0 with ν_j, the composition of z_1 … z_jC."""
+        c = self.cfg.comp_len
+        return list(range(c, n_frames, c)) if self.cfg.composable else []
 
-    def compose_prefix(self, z: torch.Tensor, c: int, n: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """MLP_comp over z_1, z_2, ... from the start; the q(ν) after every C-th latent, n of them."""
+    def compose(self, z: torch.Tensor, targets: list[int]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """MLP_comp folded over z_1, z_2, ... from the sequence start: q(ν_j) = (mu, logvar) of the
+        composition of the latents up to each target frame (z (B, T-1, z_dim), z_t at index t-1)."""
         mu, logvar = self.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))
-        out = [(mu, logvar)] if c == 2 else []
-        for i in range(2, n * c):
+        out = [(mu, logvar)] if 2 in targets else []
+        for i in range(2, max(targets)):
             mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
-            if (i + 1) % c == 0:
+            if i + 1 in targets:
                 out.append((mu, logvar))
         return out
 
-    # --- training -----------------------------------------------------------------------------
+    # --- the objective: L_pred + β_z·KL(z) + L_comp + β_ν·KL(ν) ---------------------------------
 
-    def supervised_loss(
-        self, frames: torch.Tensor, actions: torch.Tensor, n_cond: int
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The supervised model's objective: reconstruction of every frame from the true actions."""
-        g, skips = self.encode(frames, n_cond)
-        x_hat = self.decode(self.unroll(g[:, :n_cond], self.embed_actions(actions)), skips)
-        rec = 0.5 * (x_hat - frames[:, 1:]).pow(2).flatten(2).sum(-1).mean()
-        logs = {"rec": rec.item(), "kl_z": 0.0, "mse_px": (2 * rec / frames[0, 0].numel()).item(), "loss": rec.item()}
-        return rec, logs
+    def prediction_term(
+        self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor, n_cond: int
+    ) -> torch.Tensor:
+        """L_pred: reconstruct every frame after the first from the previous one (the conditioning
+        frames' encodings, then the generator's own outputs) and z. Only the teacher-forced steps'
+        error reaches q(z) when `teacher_posterior`."""
+        if self.cfg.teacher_posterior:
+            z = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1)
+        x_hat = self.decode(self.unroll(g[:, :n_cond], z), skips)
+        return reconstruction(x_hat, frames[:, 1:])
+
+    def composition_term(
+        self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """L_comp and the mean KL of the composed latents: frame jC decoded from frame 0 with ν_j."""
+        targets = self.composition_targets(frames.shape[1])
+        q = self.compose(z, targets)
+        nu = torch.stack([sample(mu, logvar) for mu, logvar in q], dim=1)  # (B, J, z_dim)
+        b, j = nu.shape[:2]
+        g0 = g[:, :1].expand(-1, j, -1).flatten(0, 1)[:, None]
+        flag = 1.0 if self.cfg.comp_indicator else 0.0
+        g_comp = self.unroll(g0, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
+        x_hat = self.decode(g_comp, skips)
+        kl_nu = torch.stack([kl_std_normal(mu, logvar).mean() for mu, logvar in q]).mean()
+        return reconstruction(x_hat, frames[:, targets]), kl_nu
 
     def loss(
-        self, frames: torch.Tensor, n_cond: int | None = None, step: int = 0, actions: torch.Tensor | None = None
+        self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The training objective L_pred + L_comp (+ the independence penalty); returns (loss, logs).
-
-        Reconstruction is the N(x̂, I) negative log-likelihood, 0.5·Σ(x − x̂)² over a frame's
-        pixels and channels (per-pixel means make the KL win and z collapse; MEASURED.md).
-        The supervised model needs the actions (B, T-1) and has only the reconstruction term.
-        """
+        """The training objective; returns (loss, logs). The supervised model needs the actions
+        (B, T-1) and has only its reconstruction term."""
         cfg = self.cfg
-        b, t = frames.shape[:2]
         if n_cond is None:
             n_cond = random.randint(1, cfg.n_cond) if (cfg.random_cond and self.training) else cfg.n_cond
+        g, skips = self.encode(frames)
         if cfg.supervised:
             if actions is None:
                 raise ValueError("the supervised model trains on action labels")
-            return self.supervised_loss(frames, actions, n_cond)
-        g, skips = self.encode(frames, n_cond)
+            x_hat = self.decode(self.unroll(g[:, :n_cond], self.embed_actions(actions)), skips)
+            rec = reconstruction(x_hat, frames[:, 1:])
+            logs = {"rec": rec.item(), "kl_z": 0.0, "mse_px": (2 * rec / frames[0, 0].numel()).item()}
+            return rec, {**logs, "loss": rec.item()}
         mu, logvar = self.infer(g)
         z = sample(mu, logvar)
-        z_gen = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1) if cfg.teacher_posterior else z
-        g_pred = self.unroll(g[:, :n_cond], z_gen)
-        targets, refs = [frames[:, 1:]], [frames[:, :-1]]
-        preds = [g_pred]
-        n_groups = (t - 1) // cfg.comp_len if cfg.composable else 0
-        if n_groups:
-            c = cfg.comp_len
-            nus, kl_nu = [], frames.new_zeros(())
-            flag = 1.0 if cfg.comp_indicator else 0.0
-            if cfg.comp_prefix:
-                for nu_mu, nu_logvar in self.compose_prefix(z, c, n_groups):
-                    nus.append(sample(nu_mu, nu_logvar))
-                    kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
-                # Each ν_j is decoded in one generator step from frame 0 to frame jC.
-                nu = torch.stack(nus, dim=1).flatten(0, 1)[:, None]
-                g0 = g[:, :1].expand(-1, n_groups, -1).flatten(0, 1)[:, None]
-                g_comp = self.unroll(g0, nu, indicator=flag).view(b, n_groups, -1)
-                refs.append(frames[:, :1].expand(-1, n_groups, -1, -1, -1))
-            else:
-                for j in range(n_groups):
-                    nu_mu, nu_logvar = self.compose(z[:, j * c : (j + 1) * c])
-                    nus.append(sample(nu_mu, nu_logvar))
-                    kl_nu = kl_nu + kl_std_normal(nu_mu, nu_logvar).mean()
-                # ν_j is decoded from the true frame at the start of its group, x_{jC}, to x_{(j+1)C}.
-                g_comp = self.unroll(g[:, 0 : n_groups * c : c], torch.stack(nus, dim=1), indicator=flag)
-                refs.append(frames[:, 0 : n_groups * c : c])
-            preds.append(g_comp)
-            targets.append(frames[:, c : (n_groups + 1) * c : c])
-        x_hat = self.decode(torch.cat(preds, dim=1), skips)
-        target = torch.cat(targets, dim=1)
-        err = 0.5 * (x_hat - target).pow(2)
-        mse_px = 2 * err[:, : t - 1].mean() if cfg.motion_weight else None  # unweighted, as without it
-        if cfg.motion_weight:
-            moved = (target - torch.cat(refs, dim=1)).abs().amax(dim=2, keepdim=True)
-            err = err * (1.0 + cfg.motion_weight * moved)
-        sq = err.flatten(2).sum(-1)  # (B, N)
-        rec = sq[:, : t - 1].mean()
+        rec = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
-        beta = cfg.beta_z * (min(step / cfg.beta_warmup, 1.0) if cfg.beta_warmup else 1.0)
-        loss = rec + beta * kl_z
-        if mse_px is None:
-            mse_px = 2 * rec / frames[0, 0].numel()
-        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": mse_px.item()}
-        if n_groups:
-            rec_comp = sq[:, t - 1 :].mean()
-            kl_nu = kl_nu / n_groups
+        loss = rec + cfg.beta_z * kl_z
+        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": (2 * rec / frames[0, 0].numel()).item()}
+        if self.composition_targets(frames.shape[1]):
+            rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
             loss = loss + rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp.item(), kl_nu=kl_nu.item())
-        w = cfg.independence
-        if cfg.independence_warmup:
-            w *= min(max(step / cfg.independence_warmup - 1.0, 0.0), 1.0)
-        if cfg.independence > 0:
-            # An action is independent of the state it is applied in; the next pose is not. Penalise
-            # the dependence between z_t and the previous frame (kernel alignment, scale-free).
-            dep = kernel_alignment(mu.flatten(0, 1), g[:, :-1].detach().flatten(0, 1))
-            loss = loss + w * dep
-            logs.update(dep=dep.item())
         logs["loss"] = loss.item()
         return loss, logs
 
-    def forward(
-        self, frames: torch.Tensor, step: int = 0, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
         """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames, step=step, actions=actions)
+        return self.loss(frames, actions=actions)
 
     # --- inference ----------------------------------------------------------------------------
 
@@ -227,8 +185,7 @@ class CLASP(nn.Module):
         """Posterior means of z for every consecutive frame pair: (B, T-1, z_dim)."""
         if self.cfg.supervised:
             raise ValueError("the supervised model has no latent posterior")
-        g, _ = self.encode(frames)
-        return self.infer(g)[0]
+        return self.infer(self.encode(frames)[0])[0]
 
     @torch.no_grad()
     def generate(
@@ -257,6 +214,27 @@ class CLASP(nn.Module):
             z = self.infer(g)[0]
         return Conditioning(g, skips, z)
 
+    # --- planning: the interface the CEM planner drives (ForwardInverse has the same two) ------
+
+    @torch.no_grad()
+    def observe(self, frames: torch.Tensor, cond_latents: torch.Tensor | None = None) -> Conditioning:
+        """What every rollout of a plan starts from: the observed frames (1, K, 3, S, S) encoded once."""
+        return self.condition(frames, cond_latents)
+
+    @torch.no_grad()
+    def imagine(
+        self, state: Conditioning, latents: torch.Tensor, features: nn.Module
+    ) -> tuple[torch.Tensor, Callable[[int], torch.Tensor]]:
+        """M rollouts (latents (M, K, z_dim)) from one observation: the cost features of each last
+        predicted frame (M, D), and a function that decodes rollout i's frames (K, 3, S, S)."""
+        g, skips = self.rollout_from(state, latents)
+        last = self.decode(g[:, -1:], skips)[:, 0]  # only the last frame is scored
+
+        def frames(i: int) -> torch.Tensor:
+            return self.decode(g[i : i + 1], None if skips is None else [f[i : i + 1] for f in skips])[0]
+
+        return features(last), frames
+
     @torch.no_grad()
     def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """`generate` without decoding, from encoded conditioning: the predicted encodings (B, N, g_dim)
@@ -268,3 +246,9 @@ class CLASP(nn.Module):
             skips = [f.expand(b, *f.shape[1:]) for f in skips]
         g_pred = self.unroll(g, torch.cat([z, latents], dim=1))
         return g_pred[:, c.g.shape[1] - 1 :], skips
+
+
+def reconstruction(x_hat: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The N(x̂, I) negative log-likelihood of frames (B, N, 3, S, S): 0.5·Σ(x − x̂)² over a frame's
+    pixels and channels, averaged over frames (per-pixel means make the KL win and z collapse)."""
+    return 0.5 * (x_hat - target).pow(2).flatten(2).sum(-1).mean()

@@ -1,14 +1,27 @@
-"""Model and training configuration: plain data, saved into every checkpoint's config.json."""
+"""Model and training configuration: plain data, saved into every checkpoint's config.json.
+
+The defaults are what ships: the objective that made z the action on the reacher, at the cpu
+preset's sizes. `PRESETS` change sizes and schedules; `OBJECTIVES` name the paper's objective.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Literal, get_args
+
+Kind = Literal["clasp", "baseline", "supervised", "agrawal"]
+KINDS: tuple[str, ...] = get_args(Kind)
 
 
 @dataclass
 class ModelConfig:
-    """Everything needed to rebuild a CLASP model, its baseline, or the supervised model."""
+    """Everything needed to rebuild a model: CLASP, its baseline, or a labeled baseline."""
 
+    # clasp: the composable model; baseline: Denton & Fergus (no composition); supervised: after
+    # Oh et al. 2015, the true action drives the generator and multiplies its output; agrawal:
+    # the forward/inverse model after Agrawal et al. 2016 (model/forward_inverse.py), no decoder.
+    kind: Kind = "clasp"
     image_size: int = 64
     widths: tuple[int, ...] = (16, 32, 64, 128)  # encoder/decoder channels per resolution
     g_dim: int = 128  # dim of CNN_e(x), paper App. B
@@ -17,56 +30,42 @@ class ModelConfig:
     lstm_layers: int = 2
     infer_hidden: tuple[int, ...] = (256, 128)  # MLP_infer
     comp_hidden: tuple[int, ...] = (32, 32)  # MLP_comp
-    composable: bool = True  # False: the Denton & Fergus baseline
-    # True: the supervised model after Oh et al. 2015 — no latent and no inference network: the
-    # generator is driven by the true action, which also multiplies its output (the action
-    # transforms the encoded state). Trained with action labels.
-    supervised: bool = False
-    # True: the forward/inverse-model baseline after Agrawal et al. 2016 (model/forward_inverse.py),
-    # trained with action labels; it has no generator or decoder.
-    forward_inverse: bool = False
-    forward_weight: float = 0.1  # forward_inverse: λ of the forward loss
+    comp_len: int = 4  # C: ν_j composes z_1 … z_jC and is decoded from frame 0 to frame jC
+    # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
+    # likelihood) makes it the action (docs/experiments.md).
+    beta_z: float = 1.0
+    beta_nu: float = 1e-8
+    # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0). Off,
+    # ν is read as a z, so a composition must live in the same space as one action.
+    comp_indicator: bool = False
+    # The reconstructions of the autoregressive steps (after the conditioning frames) train the
+    # generator but send no gradient into q(z): a pose hint in z that corrects the rollout's drift
+    # then earns nothing, and z is shaped by the teacher-forced steps and composition only.
+    teacher_posterior: bool = True
+    skips: bool = False  # decoder skip connections from the first frame (static textured scenes)
+    forward_weight: float = 0.1  # agrawal: λ of the forward loss
     action_scale: float = 40.0  # labeled models: actions are divided by this (the data's largest |u|)
     factors: int = 256  # supervised: width of the multiplicative action-state interaction
-    comp_len: int = 4  # C: latents composed into one trajectory latent
-    # False: ν composes each window of C latents and is decoded from the window's first frame
-    # (the paper). True: ν composes every latent from the first, and each C-th ν is decoded from
-    # frame 0 — a rotation code's composition is then a sum over the whole sequence.
-    comp_prefix: bool = False
-    # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0).
-    # False: ν is read as a z, so a composition must live in the same space as one action.
-    comp_indicator: bool = True
-    beta_z: float = 1e-2
-    beta_nu: float = 1e-8
-    # β_z rises linearly from 0 over this many steps (0: constant). Where the decoder must first learn
-    # to draw the arm over a texture, a bottleneck at full strength from step 0 leaves z unused
-    # (README, varied backgrounds); free early, z gets used, and the full β_z then makes it minimal.
-    beta_warmup: int = 0
-    # Reconstruction weight 1 + motion_weight·|x_t − x_ref| per pixel (x_ref: the frame the prediction
-    # starts from). 0: the paper's plain likelihood. On a textured scene the moving arm is a few
-    # percent of the pixels; weighting the pixels that change makes its error, and so z, count.
-    motion_weight: float = 0.0
-    # Weight of the penalty on how much of z can be predicted from the previous frame alone.
-    # An action is independent of the state it is applied in; the next pose is not.
-    independence: float = 0.0
-    independence_warmup: int = 0  # off for this many steps (z must first be used), then ramped up as long
-    # True: the reconstructions of the autoregressive steps (after the conditioning frames) train
-    # the generator but send no gradient into q(z): a pose hint in z that corrects the rollout's
-    # drift then earns nothing, and z is shaped by the teacher-forced steps and composition only.
-    teacher_posterior: bool = False
-    skips: bool = False  # decoder skip connections (static backgrounds)
-    # Where the skips come from: "first", the first frame (SVG's choice of a conditioning frame), or
-    # "median", the pixel-wise median of the conditioning frames: the static scene with the moving arm
-    # mostly gone, so the arm itself must come through g and z (README, varied backgrounds).
-    skip_source: str = "first"
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
     random_cond: bool = True  # draw K from 1..n_cond per batch, so one start frame works too
 
     @property
+    def composable(self) -> bool:
+        return self.kind == "clasp"
+
+    @property
+    def supervised(self) -> bool:
+        return self.kind == "supervised"
+
+    @property
+    def forward_inverse(self) -> bool:
+        return self.kind == "agrawal"
+
+    @property
     def labeled(self) -> bool:
         """Whether the model trains on action labels (the supervised and forward/inverse baselines)."""
-        return self.supervised or self.forward_inverse
+        return self.kind in ("supervised", "agrawal")
 
     @property
     def seq_len(self) -> int:
@@ -77,22 +76,73 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
+        """A configuration from config.json, older layouts included; refuses what it cannot build."""
+        d = _upgrade(dict(d))
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"unknown model config keys: {sorted(unknown)}")
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**kw)
+        cfg = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        cfg.check()
+        return cfg
+
+    def check(self) -> None:
+        """Every field of the type and in the range a model can be built from."""
+        if self.kind not in KINDS:
+            raise ValueError(f"kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v):
+                    raise ValueError(f"{f.name} must be positive integers, got {list(v)}")
+            elif isinstance(v, bool) or isinstance(v, str):
+                continue
+            elif isinstance(v, int) and v <= 0:
+                raise ValueError(f"{f.name} must be > 0, got {v}")
+            elif isinstance(v, float) and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
+
+
+# Fields of earlier configs: the experiments whose code is gone (docs/experiments.md), each at the
+# value that switched it off. A config that has one switched on cannot be built by this clasp.
+_REMOVED = {
+    "independence": 0.0,
+    "independence_warmup": 0,
+    "beta_warmup": 0,
+    "motion_weight": 0.0,
+    "skip_source": "first",
+    "comp_prefix": True,
+}
+
+
+def _upgrade(d: dict) -> dict:
+    """An earlier config.json layout (three kind booleans, the removed experiments) in this one."""
+    if "kind" not in d:
+        if d.pop("forward_inverse", False):
+            d["kind"] = "agrawal"
+        elif d.pop("supervised", False):
+            d["kind"] = "supervised"
+        else:
+            d["kind"] = "clasp" if d.get("composable", True) else "baseline"
+        d.pop("composable", None)
+        d.pop("supervised", None)
+        d.pop("forward_inverse", None)
+    if d["kind"] != "clasp":
+        d.pop("comp_prefix", None)  # the form of a composition that only CLASP has
+    for name, off in _REMOVED.items():
+        if name in d and d.pop(name) != off:
+            raise ValueError(f"it was trained with {name}, an experiment this clasp no longer has")
+    return d
 
 
 @dataclass
 class TrainConfig:
     """How a model is trained."""
 
-    steps: int = 5000
+    steps: int = 4700
     batch_size: int = 16
-    lr: float = 2e-4
-    lr_drop_step: int = 0  # from this step on the learning rate is lr × lr_drop_factor (0: never)
+    lr: float = 5e-4
+    lr_drop_step: int = 3500  # from this step on the learning rate is lr × lr_drop_factor (0: never)
     lr_drop_factor: float = 0.2
     seed: int = 0
     log_every: int = 25
@@ -100,38 +150,53 @@ class TrainConfig:
     sample_every: int = 2000
     checkpoint_every: int = 250
     grad_clip: float = 100.0
-    threads: int = 0  # 0: torch's default
+    threads: int = 0  # 0: chosen by clasp_cli.device.train_threads
     labeled: int = 0  # labeled models: train on the first N training sequences only (0: all)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-# What made z the action on the reacher (README, "What z carries"): a stronger bottleneck than the
-# paper's β_z (in our units), composition from the sequence start read as a z, and a posterior
-# trained only by teacher-forced steps. The presets differ in sizes only.
-_OBJECTIVE = {"beta_z": 1.0, "comp_prefix": True, "comp_indicator": False, "teacher_posterior": True}
+# Sizes and schedules. cpu: the defaults, sized for 2 CPU cores (docs/results.md for the cost).
 PRESETS: dict[str, dict] = {
-    # Sized for 2 CPU cores (see README for the measured cost per step).
-    "cpu": {
-        "model": {"widths": (16, 32, 64, 128), "lstm_hidden": 256, **_OBJECTIVE},
-        "train": {"lr": 5e-4, "steps": 4700, "lr_drop_step": 3500},
-    },
+    "cpu": {"model": {}, "train": {}},
     # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.
     "paper": {
-        "model": {"widths": (64, 128, 256, 512), "lstm_hidden": 256, **_OBJECTIVE},
+        "model": {"widths": (64, 128, 256, 512)},
         "train": {"lr": 2e-4, "steps": 60000, "lr_drop_step": 45000},
     },
     # BAIR on a GPU (App. B: SAVP's generator for BAIR): SAVP's widths (ngf = 32, doubling per level)
-    # in our encoder/LSTM/decoder with skips, and the paper's one GPU-day of steps (README, BAIR).
+    # in our encoder/LSTM/decoder with skips, and the paper's one GPU-day of steps (docs/bair.md).
     "paper-bair": {
-        "model": {"widths": (32, 64, 128, 256), "lstm_hidden": 256, "skips": True, **_OBJECTIVE},
+        "model": {"widths": (32, 64, 128, 256), "skips": True},
         "train": {"lr": 2e-4, "steps": 200000, "lr_drop_step": 150000},
     },
 }
+# The objective's weights. clasp: the defaults; paper: the paper's β_z, its composed-latent bit and
+# a posterior trained by every step (z then carries the pose here: docs/experiments.md).
+OBJECTIVES: dict[str, dict] = {
+    "clasp": {},
+    "paper": {"beta_z": 1e-2, "comp_indicator": True, "teacher_posterior": False},
+}
+_TRAIN_FIELDS = {f.name for f in fields(TrainConfig)}
+_MODEL_FIELDS = {f.name for f in fields(ModelConfig)}
 
 
-def preset(name: str) -> tuple[ModelConfig, TrainConfig]:
-    """The model and training configuration of a named preset."""
-    p = PRESETS[name]
-    return ModelConfig(**p["model"]), TrainConfig(**p["train"])
+def build_config(
+    preset: str = "cpu", kind: str = "clasp", objective: str = "clasp", **overrides: object
+) -> tuple[ModelConfig, TrainConfig]:
+    """The model and training configuration of a preset, a model kind and an objective, with
+    `overrides` (None values ignored) for any field of either dataclass."""
+    for what, value, known in (("preset", preset, PRESETS), ("objective", objective, OBJECTIVES), ("model", kind, KINDS)):
+        if value not in known:
+            raise ValueError(f"unknown {what} {value!r}: choose one of {', '.join(known)}")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(given) - _TRAIN_FIELDS - _MODEL_FIELDS
+    if unknown:
+        raise ValueError(f"unknown configuration fields: {sorted(unknown)}")
+    p = PRESETS[preset]
+    model_fields = {**p["model"], **OBJECTIVES[objective], **{k: v for k, v in given.items() if k in _MODEL_FIELDS}}
+    model = ModelConfig(kind=kind, **model_fields)  # type: ignore[arg-type]
+    train = replace(TrainConfig(**p["train"]), **{k: v for k, v in given.items() if k in _TRAIN_FIELDS})
+    model.check()
+    return model, train

@@ -41,7 +41,7 @@ class ForwardInverse(nn.Module):
         return self.inverse(torch.cat([phi_a, phi_b], dim=-1))[..., 0] * self.cfg.action_scale
 
     def loss(
-        self, frames: torch.Tensor, n_cond: int | None = None, step: int = 0, actions: torch.Tensor | None = None
+        self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """L_inverse (actions in units of the action scale) + λ·L_forward over every frame pair."""
         if actions is None:
@@ -59,11 +59,22 @@ class ForwardInverse(nn.Module):
         }
         return loss, logs
 
-    def forward(
-        self, frames: torch.Tensor, step: int = 0, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    def forward(self, frames: torch.Tensor, actions: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
         """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames, step=step, actions=actions)
+        return self.loss(frames, actions=actions)
+
+    # --- planning: the interface the CEM planner drives (as CLASP's) ------------------------------
+
+    @torch.no_grad()
+    def observe(self, frames: torch.Tensor, cond_latents: torch.Tensor | None = None) -> torch.Tensor:
+        """φ of the current (last) observed frame of (1, K, 3, S, S): forward rollouts start there."""
+        return self.features(frames[:, -1])
+
+    @torch.no_grad()
+    def imagine(self, state: torch.Tensor, actions: torch.Tensor, features: nn.Module) -> tuple[torch.Tensor, None]:
+        """M rollouts of actions (M, K) in degrees: the last features (M, g_dim), in the space of φ
+        (the cost must be `encoder`), and no frames (nothing is decoded)."""
+        return self.rollout_features(state.expand(len(actions), -1), actions), None
 
     @torch.no_grad()
     def rollout_features(self, phi0: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

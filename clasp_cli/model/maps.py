@@ -22,7 +22,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from clasp_cli.errors import ClaspError
-from clasp_cli.media import atomic_path
+from clasp_cli.files import atomic_path
 from clasp_cli.model.networks import mlp
 
 MAP_KIND = "clasp-map"
@@ -136,9 +136,7 @@ def load_maps(folder: Path, device: torch.device | str = "cpu") -> tuple[ActionM
     """The maps of a checkpoint folder and their map.json; a clear error when there are none."""
     folder = Path(folder)
     if not has_maps(folder):
-        raise ClaspError(
-            f"checkpoint {folder} has no action map: run `clasp fit-map --checkpoint {folder} --data DIR --labeled 100`"
-        )
+        raise ClaspError(f"checkpoint {folder} has no action map: fit one with `clasp fit-map`")
     try:
         doc = json.loads((folder / "map.json").read_text())
         maps = ActionMaps(int(doc["z_dim"]), tuple(doc["hidden"]), int(doc.get("u_dim", 1)))

@@ -148,17 +148,3 @@ def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 def sample(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """Reparameterised sample."""
     return mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-
-
-def _centred_gram(x: torch.Tensor) -> torch.Tensor:
-    d2 = torch.cdist(x, x).pow(2)
-    bandwidth = d2.detach().median().clamp_min(1e-8)  # the median heuristic
-    k = torch.exp(-d2 / bandwidth)
-    return k - k.mean(0, keepdim=True) - k.mean(1, keepdim=True) + k.mean()
-
-
-def kernel_alignment(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Centred kernel alignment of two samples (n, dx), (n, dy) under Gaussian kernels: 0 when
-    independent (up to O(1/n)), 1 when one determines the other; invariant to their scales."""
-    kx, ky = _centred_gram(x), _centred_gram(y)
-    return (kx * ky).sum() / ((kx * kx).sum().sqrt() * (ky * ky).sum().sqrt()).clamp_min(1e-12)

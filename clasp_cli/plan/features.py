@@ -19,6 +19,7 @@ from torch import nn
 
 from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.forward_inverse import ForwardInverse
 
 VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -62,7 +63,7 @@ def load_vgg16(path: Path) -> nn.Sequential:
 class Features(nn.Module):
     """Frames (B, 3, S, S) in [0, 1] → feature vectors (B, D) for the cosine cost."""
 
-    def __init__(self, kind: str, model: CLASP) -> None:
+    def __init__(self, kind: str, model: CLASP | ForwardInverse) -> None:
         super().__init__()
         self.kind = kind
         if kind == "encoder":

@@ -1,0 +1,100 @@
+"""Servoing measured (paper §4.3, Tables 2 and 4, Fig. 6 right): the final distance to the goal
+over the same random episodes for every row."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from clasp_cli.device import resolve_device
+from clasp_cli.errors import ClaspError
+from clasp_cli.eval.plots import efficiency_figure
+from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
+from clasp_cli.model.store import checkpoint_name, load_predictor, packaged
+from clasp_cli.plan.cem import CEMConfig, Planner
+from clasp_cli.plan.features import Features
+from clasp_cli.plan.servo import angular_distance, episode_setup, held_out_scene, servo
+from clasp_cli.progress import progress_iter
+from clasp_cli.sim.reacher import Reacher
+
+SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
+
+
+def evaluate_servo(
+    episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str, plot: Path | None = None
+) -> dict:
+    """Table 2: final distance to the goal over the same random episodes for every row."""
+    if episodes <= 0:
+        raise ClaspError(f"--episodes must be > 0, got {episodes}")
+    loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(SERVO_DEFAULTS)]
+    ranges = {tuple(doc["action_range_deg"]) for *_, doc in loaded}
+    if len(ranges) > 1:
+        raise ClaspError(f"the checkpoints were trained on different action ranges: {sorted(ranges)}")
+    low, high = ranges.pop()
+    sizes = {m.cfg.image_size for m, *_ in loaded}
+    if len(sizes) > 1:
+        raise ClaspError(f"the checkpoints take different image sizes: {sorted(sizes)}")
+    scenes = [held_out_scene(path) for _, _, path, _ in loaded]
+    if len({(a, None if s is None else repr(s.describe())) for a, s in scenes}) > 1:
+        raise ClaspError("the checkpoints were trained on different scenes (variants); evaluate them separately")
+    appearance, source = scenes[0]
+    rng = np.random.default_rng(cfg.seed)
+    setups = [episode_setup(rng, cfg, (low, high)) for _ in range(episodes)]
+    # Its own stream: the plain protocol's episodes stay the same with or without backgrounds.
+    backgrounds = (
+        np.random.default_rng([cfg.seed, 1]).integers(0, source.pool_size("test"), episodes)
+        if source is not None
+        else [None] * episodes
+    )
+    random_u = rng.uniform(low, high, (episodes, cfg.steps)).sum(1)
+    rows = [
+        {"row": "Start Position", **distance_stats([angular_distance(s, g) for s, g in setups])},
+        {
+            "row": "Random",
+            **distance_stats([angular_distance(s + u, g) for (s, g), u in zip(setups, random_u, strict=True)]),
+        },
+    ]
+    size = sizes.pop()
+    with Reacher(appearance, size=size) as env:
+        for model, maps, path, doc in loaded:
+            planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
+            dist, ms = [], []
+            for (start, goal), bg in progress_iter(list(zip(setups, backgrounds, strict=True)), checkpoint_name(path)):
+                env.set_background(None if bg is None else source.get("test", int(bg), size))
+                env.reset(goal)
+                goal_img = env.render()
+                env.reset(start)
+                run = servo(planner, env, goal_img)
+                dist.append(angular_distance(run["angles"][-1], goal))
+                ms += [p.ms for p in run["plans"]]
+            row = model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path))
+            rows.append({**row, **distance_stats(dist), "ms_per_step": round(float(np.mean(ms)), 2)})
+    if plot is not None:
+        efficiency_plot(plot, rows, "final distance to the goal (deg)")
+    return {
+        "notes": [note for *_, doc in loaded for note in doc["notes"]],
+        "episodes": episodes,
+        "protocol": "start ~ U[0, 360); goal = start + T actions ~ U[range]; distance of the true final angle",
+        "measured_by": "the simulator's true angle (no detector)",
+        "scene": {
+            "arm": appearance.to_dict(),
+            "backgrounds": None if source is None else {**source.describe(), "pool": "test"},
+        },
+        "cost": cost,
+        "cem": asdict(cfg),
+        "rows": rows,
+        "markdown": markdown_table(rows, "final distance"),
+    }
+
+
+def efficiency_plot(path: Path, rows: list[dict], ylabel: str) -> None:
+    """Fig. 6 right from table rows: each kind's error against its number of labeled sequences."""
+    series: dict[str, list[tuple[int, float, float]]] = {}
+    for r in rows:
+        if isinstance(r.get("labeled"), int) and "mean" in r:
+            series.setdefault(r["kind"], []).append((r["labeled"], r["mean"], r["std"]))
+    if not series:
+        raise ClaspError("--plot needs rows with a known number of labeled sequences")
+    efficiency_figure(path, series, ylabel)

@@ -1,0 +1,41 @@
+"""The tables' rows as JSON and markdown: mean ± std, median and p95 of an error (deg)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clasp_cli.model.config import ModelConfig
+
+
+def markdown_table(rows: list[dict], what: str = "error") -> str:
+    """Table 1 or 2 as markdown: mean ± std, median and p95 of an angle error (deg)."""
+    lines = [f"| Model | labels | {what} (deg, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
+    for r in rows:
+        name = r["row"] if "kind" not in r else f"{r['row']} ({r['kind']})"
+        labels = "" if r.get("labeled") is None else str(r["labeled"])
+        if "mean" not in r:
+            lines.append(f"| {name} | {labels} | nothing detected | | |")
+            continue
+        lines.append(f"| {name} | {labels} | {r['mean']:.1f} ± {r['std']:.1f} | {r['median']:.1f} | {r['p95']:.1f} |")
+    return "\n".join(lines)
+
+
+def distance_stats(d: list[float]) -> dict:
+    """Mean, std, median, p95 and every value of per-episode distances (deg)."""
+    a = np.asarray(d)
+    return {
+        "episodes": int(a.size),
+        **{k: round(float(f(a)), 4) for k, f in (("mean", np.mean), ("std", np.std), ("median", np.median))},
+        "p95": round(float(np.percentile(a, 95)), 4),
+        "per_episode": [round(float(v), 3) for v in a],
+    }
+
+
+def model_row(name: str, cfg: ModelConfig, labeled: object, checkpoint: str) -> dict:
+    """The columns every model row of a table starts with."""
+    return {"row": name, "kind": cfg.kind, "labeled": labeled, "checkpoint": checkpoint}
+
+
+def rounded(values: np.ndarray) -> list[float | None]:
+    """Angles for JSON: 3 decimals, None where nothing was detected."""
+    return [None if np.isnan(a) else round(float(a), 3) for a in np.asarray(values, dtype=np.float64)]

@@ -1,0 +1,88 @@
+"""Trajectory transplantation measured (paper §4.1, Fig. 3): what z carries, and how closely a
+transplanted motion follows its donor's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from clasp_cli.data.dataset import ReacherDataset, Split
+from clasp_cli.errors import ClaspError
+from clasp_cli.eval.angle import detect_angles, detector_for, error_report
+from clasp_cli.eval.latent import latent_report
+from clasp_cli.eval.plots import pca_figure
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.inference import transplant
+from clasp_cli.model.store import check_size, checkpoint_name, load
+
+
+def transplant_eval(
+    model: CLASP,
+    split: Split,
+    n: int = 100,
+    steps: int = 10,
+    seed: int = 0,
+    method: str | None = None,
+    donor_split: Split | None = None,
+) -> dict:
+    """Mean absolute angle error of transplants between different sequences of `split` (or from
+    donors of `donor_split`, e.g. the training arms, onto recipients of `split`).
+
+    Target angle of output frame t: the recipient's true start angle plus the donor's true
+    rotations up to t; the output's angle is read by the angle detector (`method`, default the
+    split's own).
+    """
+    src = split if donor_split is None else donor_split
+    steps = min(steps, split.frames.shape[1] - 1, src.frames.shape[1] - 1)
+    rng = np.random.default_rng(seed)
+    donors = rng.integers(0, len(src), n)
+    # a recipient is never its own donor
+    if donor_split is None:
+        recipients = (donors + rng.integers(1, len(split), n)) % len(split)
+    else:
+        recipients = rng.integers(0, len(split), n)
+    outs = []
+    for lo in range(0, n, 50):
+        d, r = donors[lo : lo + 50], recipients[lo : lo + 50]
+        donor_frames = np.stack([src.frames[i, : steps + 1] for i in d])
+        outs.append(transplant(model, donor_frames, np.stack([split.frames[i, :1] for i in r])))
+    out = np.concatenate(outs)
+    lengths = np.repeat(split.arm_length_px()[recipients], steps)
+    method = method or detector_for(split.variant)
+    detected = detect_angles(out.reshape(-1, *out.shape[2:]), method, lengths).reshape(n, steps)
+    target = split.angles[recipients, :1] + np.cumsum(src.actions[donors, :steps], axis=1)
+    return error_report(detected, target)
+
+
+def evaluate_transplant(
+    data: Path, checkpoints: list[str | None], n: int, plot: Path | None, device: str, donors: str = "test"
+) -> dict:
+    """Latent structure and transplant error on a dataset's test split, per checkpoint.
+    `donors` 'train': the motion comes from training sequences (other arm shapes, backgrounds)."""
+    ds = ReacherDataset(data)
+    test = ds.split("test")
+    donor_split = ds.split(donors) if donors != "test" else None
+    if n <= 0:
+        raise ClaspError(f"--sequences must be > 0, got {n}")
+    results, panels = {}, []
+    for spec in checkpoints:
+        model, path = load(spec, device, "latent")
+        check_size(ds.image_size, model, path)
+        rep, pcs, u = latent_report(model, test, n=1000)
+        tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1), donor_split=donor_split)
+        name = checkpoint_name(path)
+        results[name] = {"checkpoint": str(path), "kind": model.cfg.kind, "latent": rep, "transplant": tr}
+        panels.append((f"{name}: PC1 {rep['pca_var_ratio'][0]:.0%} var, |r| with u {rep['pc1_pearson_u']:.2f}", pcs, u))
+    if plot is not None:
+        lo, hi = ds.manifest["action_range_deg"]
+        pca_figure(plot, panels, (lo, hi))
+    return {
+        "data": str(data),
+        "split": "test",
+        "donors": donors,
+        "detector": detector_for(test.variant),
+        "sequences": n,
+        "models": results,
+        **({"plot": str(plot)} if plot else {}),
+    }

@@ -1,0 +1,181 @@
+"""Visual servoing (paper §4.3): plan with CEM, execute in the simulated reacher, replan.
+
+`servo` runs the control loop; `servo_files` is `clasp servo --goal`: where the episode starts,
+how many steps the goal needs, which scene it is in, and what is written.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from clasp_cli.device import resolve_device, threads
+from clasp_cli.errors import ClaspError
+from clasp_cli.eval.angle import checkpoint_detector, detect_angle
+from clasp_cli.media import fit_size, read_frames, write_image, write_video
+from clasp_cli.model.checkpoint import read_config
+from clasp_cli.model.store import load_predictor
+from clasp_cli.plan.cem import CEMConfig, Plan, Planner
+from clasp_cli.plan.features import Features
+from clasp_cli.sim.backgrounds import BackgroundSource, source_from_manifest
+from clasp_cli.sim.reacher import Appearance, Reacher, wrap_deg
+
+
+def servo(planner: Planner, env: Reacher, goal: np.ndarray) -> dict:
+    """Run T control steps in `env` from its current state toward the goal image.
+
+    Returns the executed frames (T+1, S, S, 3), the plans and per-step actions and angles.
+    """
+    g = planner.goal_features(goal)
+    cfg = planner.cfg
+    frames, plans, angles = [env.render()], [], [env.angle]
+    for t in range(cfg.steps):
+        # The horizon shrinks to the steps left, so that the plan must arrive by step T (with a
+        # fixed K, each step executes only a fraction of a K-step plan and never arrives).
+        horizon = min(cfg.horizon, cfg.steps - t) if cfg.shrink else cfg.horizon
+        # The video models condition on up to n_cond observed frames (their predictions improve
+        # with history: 1.25° against 1.44° one step ahead); the forward model reads only the last.
+        keep = 1 if planner.model.cfg.forward_inverse else planner.model.cfg.n_cond
+        seen = frames[-keep:]
+        past = [p.action for p in plans][len(plans) - len(seen) + 1 :]
+        plan = planner.plan(np.stack(seen), g, horizon, np.asarray(past))
+        env.step(plan.action)
+        frames.append(env.render())
+        plans.append(plan)
+        angles.append(env.angle)
+    return {"frames": np.stack(frames), "plans": plans, "angles": angles}
+
+
+def angular_distance(a: float, b: float) -> float:
+    """|a − b| on the circle, degrees in [0, 180]."""
+    return float(abs((a - b + 180.0) % 360.0 - 180.0))
+
+
+def episode_setup(rng: np.random.Generator, cfg: CEMConfig, action_range: tuple[float, float]) -> tuple[float, float]:
+    """The paper's protocol: a uniform random start, and a goal T random actions from the range away."""
+    start = float(rng.uniform(0, 360))
+    goal = float(wrap_deg(start + rng.uniform(*action_range, cfg.steps).sum()))
+    return start, goal
+
+
+def control_steps(needed: float | None, high: float, least: int) -> int:
+    """Control steps for a goal `needed`° counter-clockwise away (None: unknown, so a full turn):
+    at least `least`, and enough that no step must take more than 3/4 of the largest action,
+    where the map is least sure."""
+    return max(least, math.ceil((360.0 if needed is None else needed) / (0.75 * high)))
+
+
+def held_out_scene(path: Path) -> tuple[Appearance, BackgroundSource | None]:
+    """The held-out scene of a checkpoint's training data: the test arm and, for the backgrounds
+    variant, the pool of held-out backgrounds that servo episodes draw from."""
+    data = read_config(path)["data"]
+    appearance = Appearance(**((data.get("appearance") or {}).get("test") or {}))
+    source = source_from_manifest(data["backgrounds"]) if data.get("variant") == "backgrounds" else None
+    return appearance, source
+
+
+def plan_figure(plans: list[Plan], observations: np.ndarray, goal: np.ndarray, alpha: float = 0.35) -> np.ndarray:
+    """Fig. 6 left: one row per control step — the observation, then the best predicted
+    trajectory — with the goal superimposed on every image; shorter (shrunk) plans end in white."""
+    width = 1 + max(len(p.frames) for p in plans)
+    rows = []
+    for obs, plan in zip(observations, plans, strict=False):
+        row = np.concatenate([obs[None], plan.frames]).astype(np.float32)
+        row = ((1 - alpha) * row + alpha * goal.astype(np.float32)).clip(0, 255).astype(np.uint8)
+        pad = np.full((width - len(row), *goal.shape), 255, np.uint8)
+        rows.append(np.concatenate(list(np.concatenate([row, pad])), axis=1))
+    return np.concatenate(rows, axis=0)
+
+
+def _image(path: Path, size: int) -> np.ndarray:
+    frames = read_frames(path)
+    if frames.shape[1:3] != (size, size):
+        raise ClaspError(f"{path} is {frames.shape[2]}x{frames.shape[1]}; the model takes {size}x{size} frames")
+    return frames[-1]
+
+
+@threads(1)  # small work: one thread (clasp_cli.device.threads)
+def servo_files(
+    goal: Path,
+    start: Path | None,
+    start_angle: float | None,
+    checkpoint: str | None,
+    out: Path,
+    plot: Path | None,
+    cfg: CEMConfig,
+    cost: str,
+    device: str,
+    background: Path | None = None,
+    auto_steps: bool = True,
+) -> dict:
+    """Servo the simulated reacher to a goal image; write the executed video (and the plan figure).
+
+    `background`: the static scene behind the arm (the goal's), for a backgrounds checkpoint.
+    `auto_steps`: as many control steps as the goal needs (control_steps) instead of cfg.steps; the
+    result says whether the goal was `reachable` in the steps taken.
+    """
+    if start is not None and start_angle is not None:
+        raise ClaspError("give --start or --start-angle, not both")
+    model, maps, path, doc = load_predictor(checkpoint, device)
+    size = model.cfg.image_size
+    goal_img = _image(goal, size)
+    notes = list(doc["notes"])
+    method = checkpoint_detector(path) or "edges"
+    appearance, source = held_out_scene(path)
+    scene = None
+    if background is not None:
+        scene = fit_size(read_frames(background)[:1], size, "background", notes)[0]
+    elif source is not None:
+        notes.append(
+            "the checkpoint was trained on textured backgrounds; the simulated scene is the plain one "
+            "(pass --background IMAGE, the goal's)"
+        )
+    goal_angle = float(detect_angle(goal_img, method))
+    if np.isnan(goal_angle):
+        notes.append(f"no arm detected in {goal}: planning toward it anyway, no distance reported")
+    if start is not None:
+        start_angle = float(detect_angle(_image(start, size), method))
+        if np.isnan(start_angle):
+            raise ClaspError(f"no arm detected in the start image {start}: give --start-angle instead")
+    elif start_angle is None:
+        start_angle = float(np.random.default_rng(cfg.seed).uniform(0, 360))
+        notes.append(f"random start angle {start_angle:.1f}° (seed {cfg.seed})")
+    low, high = doc["action_range_deg"]
+    # The reacher turns counter-clockwise only.
+    needed = None if np.isnan(goal_angle) else float(wrap_deg(goal_angle - start_angle))
+    if auto_steps:
+        cfg = replace(cfg, steps=control_steps(needed, high, cfg.steps))
+    reachable = None if needed is None else needed <= cfg.steps * high + 1e-6
+    if reachable is False:
+        notes.append(
+            f"the goal is {needed:.1f}° counter-clockwise of the start; {cfg.steps} steps of at most "
+            f"{high:g}° reach {cfg.steps * high:g}°: it cannot be reached, planned toward it"
+        )
+    planner = Planner(model, maps, Features(cost, model).to(resolve_device(device)).eval(), cfg, (low, high))
+    with Reacher(appearance, size=size, background=scene) as env:
+        env.reset(start_angle)
+        run = servo(planner, env, goal_img)
+    write_video(out, run["frames"])
+    if plot is not None:
+        write_image(plot, plan_figure(run["plans"], run["frames"], goal_img))
+    final = run["angles"][-1]
+    return {
+        "checkpoint": str(path),
+        "out": str(out),
+        **({"plot": str(plot)} if plot else {}),
+        "cost": cost,
+        "cem": asdict(cfg),
+        "start_angle": round(start_angle, 3),
+        "goal_angle": None if np.isnan(goal_angle) else round(goal_angle, 3),
+        "reachable": reachable,
+        "actions": [round(p.action, 3) for p in run["plans"]],
+        "angles": [round(a, 3) for a in run["angles"]],
+        "final_angle": round(final, 3),
+        "final_distance": None if np.isnan(goal_angle) else round(angular_distance(final, goal_angle), 3),
+        "plan_cost_per_step": [round(p.cost, 6) for p in run["plans"]],  # cosine distance of the best plan
+        "ms_per_step": round(float(np.mean([p.ms for p in run["plans"]])), 2),
+        "notes": notes,
+    }
