@@ -7,10 +7,10 @@ import torch
 from conftest import run_cli as run
 
 from clasp_cli.errors import ClaspError
-from clasp_cli.plan.features import Features, cosine_distance, load_vgg16, vgg16_features
 from clasp_cli.media import read_frames, write_image
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.plan.cem import CEMConfig
+from clasp_cli.plan.features import Features, cosine_distance, load_vgg16, vgg16_features
 from clasp_cli.plan.servo import angular_distance, episode_setup
 from clasp_cli.sim.reacher import Reacher
 
