@@ -304,18 +304,19 @@ def train_cmd(
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None
+    if data is None and not resume and dataset != "reacher":
+        raise ClaspError(f"--dataset {dataset} cannot be made here: give --data DIR")
     defaulted = out is None or (data is None and not resume)
-    if data is None and not resume:
-        if dataset != "reacher":
-            raise ClaspError(f"--dataset {dataset} cannot be made here: give --data DIR")
-        first = not (default_dataset_path() / "manifest.json").is_file()
-        typer.echo(f"clasp: data: {default_dataset_path()}{' (rendering it: first use)' if first else ''}", err=True)
-        data = default_dataset()
-    elif defaulted:
-        typer.echo(f"clasp: data: {data or 'the run’s own'}", err=True)
     out = out if out is not None else free_name(Path("runs") / f"{dataset}-{model}")
-    if defaulted:  # what was chosen for the user, before anything takes time
+    if defaulted:  # what was chosen for the user, said before anything takes time
+        if data is None and not resume:
+            first = "" if (default_dataset_path() / "manifest.json").is_file() else " (rendering it: first use)"
+            typer.echo(f"clasp: data: {default_dataset_path()}{first}", err=True)
+        else:
+            typer.echo(f"clasp: data: {data or 'the run’s own'}", err=True)
         typer.echo(f"clasp: run folder: {out}", err=True)
+    if data is None and not resume:
+        data = default_dataset()
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, skips=skips,
