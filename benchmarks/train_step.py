@@ -12,9 +12,9 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.config import preset
+from clasp_cli.model.config import build_config
 
-PEAK_GFLOPS = 180.0  # 2 cores × AVX2 FMA fp32 (MEASURED.md)
+PEAK_GFLOPS = 180.0  # 2 cores × AVX2 FMA fp32, measured with a matrix-product loop on this machine
 
 
 def main() -> None:
@@ -24,15 +24,11 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--independence", type=float, default=None)
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    cfg, tcfg = preset(args.preset)
-    cfg.composable = args.model == "clasp"
-    if args.independence is not None:
-        cfg.independence = args.independence
+    cfg, tcfg = build_config(args.preset, args.model)
     torch.manual_seed(0)
     model = CLASP(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=tcfg.lr)

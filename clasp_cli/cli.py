@@ -166,6 +166,13 @@ def emit_table(result: dict, path: Optional[Path]) -> None:
     typer.echo(result["markdown"], err=path is None)
 
 
+def one(checkpoints: Optional[list[str]]) -> Optional[str]:
+    """The one --checkpoint a command on files takes (several are for the evaluation modes)."""
+    if checkpoints and len(checkpoints) > 1:
+        raise ClaspError("one --checkpoint only: several are for the evaluation modes (--data, --episodes)")
+    return checkpoints[0] if checkpoints else None
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"clasp {__version__}")
@@ -214,11 +221,14 @@ def gen_data(
     size: Annotated[int, typer.Option(metavar="PX", help="Image size in pixels (square).")] = 64,
     seed: Annotated[int, typer.Option(metavar="N", help="The same seed gives the same dataset.")] = 0,
     workers: Annotated[int, typer.Option(metavar="N", help="Parallel render processes (0: one per core).")] = 0,
-    preview: Annotated[int, typer.Option(metavar="K", help="Also write the first K test sequences to OUT/preview/.")] = 0,
+    preview: Annotated[
+        int, typer.Option(metavar="K", help="Also write the first K test sequences to OUT/preview/.")
+    ] = 0,
     action_min: Annotated[float, typer.Option(metavar="DEG", help="Smallest CCW rotation per frame.")] = 0.0,
     action_max: Annotated[float, typer.Option(metavar="DEG", help="Largest CCW rotation per frame.")] = 40.0,
     backgrounds: Annotated[
-        str, typer.Option(metavar="SOURCE", help="backgrounds variant: procedural, a folder of images, or cifar10:PATH.")
+        str,
+        typer.Option(metavar="SOURCE", help="backgrounds variant: procedural, a folder of images, or cifar10:PATH."),
     ] = "procedural",
     supersample: Annotated[int, typer.Option(metavar="K", help="Render at K× the size and area-average.")] = 3,
     overwrite: Annotated[bool, typer.Option(help="Replace a dataset that gen-data wrote in --out.")] = False,
@@ -272,11 +282,16 @@ def train_cmd(
     ] = "clasp",
     steps: Annotated[Optional[int], typer.Option(metavar="N", help="Training steps (default: the preset's).")] = None,
     batch_size: Annotated[Optional[int], typer.Option(metavar="N", help="Batch size (default: the preset's).")] = None,
-    lr: Annotated[Optional[float], typer.Option(metavar="LR", help="Adam learning rate (default: the preset's).")] = None,
-    lr_drop_step: Annotated[
-        Optional[int], typer.Option(metavar="N", help="Step from which the learning rate is 0.2× (default: the preset's).")
+    lr: Annotated[
+        Optional[float], typer.Option(metavar="LR", help="Adam learning rate (default: the preset's).")
     ] = None,
-    beta_z: Annotated[Optional[float], typer.Option(metavar="B", help="KL weight on z (default: the objective's).")] = None,
+    lr_drop_step: Annotated[
+        Optional[int],
+        typer.Option(metavar="N", help="Step from which the learning rate is 0.2× (default: the preset's)."),
+    ] = None,
+    beta_z: Annotated[
+        Optional[float], typer.Option(metavar="B", help="KL weight on z (default: the objective's).")
+    ] = None,
     beta_nu: Annotated[Optional[float], typer.Option(metavar="B", help="KL weight on the composed latent ν.")] = None,
     skips: Annotated[
         Optional[bool], typer.Option("--skips/--no-skips", help="Decoder skips (default: on for textured scenes).")
@@ -331,9 +346,7 @@ def fit_map_cmd(
     labeled: Annotated[
         Optional[int], typer.Option(metavar="N", help="Fit on the first N labeled sequences (default 100, or all).")
     ] = None,
-    checkpoint: Annotated[
-        Optional[str], typer.Option(metavar="CKPT", help="Checkpoint folder or packaged name (default reacher-clasp).")
-    ] = None,
+    checkpoint: Checkpoints = None,
     out: Annotated[
         Optional[Path],
         typer.Option(
@@ -352,7 +365,8 @@ def fit_map_cmd(
     from clasp_cli.model.grounding import fit_map_files
     from clasp_cli.model.maps import MapFit
 
-    emit_json(fit_map_files(checkpoint, data, labeled, out, heldout, MapFit(steps=map_steps, seed=seed), device), json_out)
+    fit = MapFit(steps=map_steps, seed=seed)
+    emit_json(fit_map_files(one(checkpoint), data, labeled, out, heldout, fit, device), json_out)
 
 
 @app.command("transplant")
@@ -370,7 +384,8 @@ def transplant_cmd(
     ),
     side_by_side: Annotated[bool, typer.Option(help="Put the donor next to the result.")] = False,
     data: Annotated[
-        Optional[Path], typer.Option(metavar="DIR", help="Evaluation: transplant between this dataset's test sequences.")
+        Optional[Path],
+        typer.Option(metavar="DIR", help="Evaluation: transplant between this dataset's test sequences."),
     ] = None,
     sequences: Annotated[int, typer.Option(metavar="N", help="Evaluation: donor/recipient pairs.")] = 100,
     donors: Annotated[
@@ -394,10 +409,7 @@ def transplant_cmd(
 
     if donor is None or recipient is None:
         raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
-    if checkpoint and len(checkpoint) > 1:
-        raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
-    ckpt = checkpoint[0] if checkpoint else None
-    emit_json(transplant_files(donor, recipient, ckpt, out, side_by_side, device), json_out)
+    emit_json(transplant_files(donor, recipient, one(checkpoint), out, side_by_side, device), json_out)
 
 
 @app.command("predict")
@@ -417,7 +429,8 @@ def predict_cmd(
         Optional[Path], typer.Option(metavar="VIDEO", help="True video to show beside the prediction (start first).")
     ] = None,
     data: Annotated[
-        Optional[Path], typer.Option(metavar="DIR", help="Evaluation: the paper's Table 1 on this dataset's test split.")
+        Optional[Path],
+        typer.Option(metavar="DIR", help="Evaluation: the paper's Table 1 on this dataset's test split."),
     ] = None,
     sequences: Annotated[int, typer.Option(metavar="N", help="Evaluation: test sequences.")] = 500,
     cond: Annotated[int, typer.Option(metavar="K", help="Evaluation: conditioning frames (1: a single image).")] = 5,
@@ -427,7 +440,8 @@ def predict_cmd(
         Optional[Path], typer.Option(metavar="DIR", help="BAIR evaluation: write truth and predictions here.")
     ] = None,
     annotations: Annotated[
-        Optional[Path], typer.Option(metavar="FILE", help="BAIR: Table 1's end-effector error from this annotation JSON.")
+        Optional[Path],
+        typer.Option(metavar="FILE", help="BAIR: Table 1's end-effector error from this annotation JSON."),
     ] = None,
     device: Device = "auto",
     json_out: JsonOut = None,
@@ -458,10 +472,7 @@ def predict_cmd(
 
     if start is None or actions is None:
         raise ClaspError("give START and --actions (or --data DIR for the evaluation mode)")
-    if checkpoint and len(checkpoint) > 1:
-        raise ClaspError("one --checkpoint only, outside the --data evaluation mode")
-    ckpt = checkpoint[0] if checkpoint else None
-    emit_json(predict_files(start, actions, ckpt, out, truth, device), json_out)
+    emit_json(predict_files(start, actions, one(checkpoint), out, truth, device), json_out)
 
 
 @app.command("servo")
@@ -481,14 +492,18 @@ def servo_cmd(
     ),
     plot: Annotated[
         Optional[Path],
-        typer.Option(metavar="FILE", help="Fig. 6: every replanned trajectory (--goal), or error vs labels (--episodes)."),
+        typer.Option(
+            metavar="FILE", help="Fig. 6: every replanned trajectory (--goal), or error vs labels (--episodes)."
+        ),
     ] = None,
     episodes: Annotated[
         Optional[int], typer.Option(metavar="N", help="Evaluation: N random episodes, the paper's Table 2.")
     ] = None,
     control_steps: Annotated[
         Optional[int],
-        typer.Option(metavar="T", help="Control steps (default: 5 in evaluations; as many as the goal needs with --goal)."),
+        typer.Option(
+            metavar="T", help="Control steps (default: 5 in evaluations; as many as the goal needs with --goal)."
+        ),
     ] = None,
     horizon: Annotated[int, typer.Option(metavar="K", help="Planning horizon.")] = 5,
     samples: Annotated[int, typer.Option(metavar="M", help="CEM samples per iteration.")] = 10,
@@ -526,10 +541,10 @@ def servo_cmd(
 
     if goal is None:
         raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
-    if checkpoint and len(checkpoint) > 1:
-        raise ClaspError("one --checkpoint only, outside the --episodes evaluation mode")
-    ckpt = checkpoint[0] if checkpoint else None
-    result = servo_files(goal, start, start_angle, ckpt, out, plot, cfg, cost, device, background, control_steps is None)
+    ckpt = one(checkpoint)
+    result = servo_files(
+        goal, start, start_angle, ckpt, out, plot, cfg, cost, device, background, control_steps is None
+    )
     emit_json(result, json_out)
     if result["reachable"] is False:
         raise typer.Exit(3)

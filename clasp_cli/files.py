@@ -1,4 +1,5 @@
-"""Writing files and folders atomically: a reader (or a `kill -9`) never sees half of one.
+"""Where clasp keeps what it makes unasked, and how it writes: atomically, so that a reader (or a
+`kill -9`) never sees half a file or folder.
 
 Everything clasp writes goes through these two helpers: a file is written to a temporary sibling
 and renamed onto its name; a folder is built under a temporary name and renamed at the end. A
@@ -88,3 +89,11 @@ def free_name(path: Path) -> Path:
         i += 1
         candidate = Path(path).with_name(f"{Path(path).name}-{i}")
     return candidate
+
+
+def clasp_home() -> Path:
+    """Where clasp keeps what it makes for the user unasked (the default dataset, decoded video
+    caches): $CLASP_HOME, else $XDG_CACHE_HOME/clasp, else ~/.cache/clasp."""
+    if os.environ.get("CLASP_HOME"):
+        return Path(os.environ["CLASP_HOME"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clasp"

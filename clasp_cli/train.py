@@ -22,9 +22,10 @@ import torch
 import torch.distributed as dist
 
 from clasp_cli.data.bair import BairDataset, BairSplit
+from clasp_cli.data.clips import ClipDataset, ClipSplit
 from clasp_cli.data.dataset import ReacherDataset, Split, open_dataset
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError, Interrupted
+from clasp_cli.errors import ClaspError, Interrupted, checked_numbers
 from clasp_cli.eval.latent import latent_report
 from clasp_cli.eval.prediction import prediction_error
 from clasp_cli.eval.transplant import transplant_eval
@@ -43,7 +44,9 @@ from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.tensors import to_frames, to_tensor
 from clasp_cli.progress import progress_bar
 
-TEXTURED = ("backgrounds", "bair")  # variants whose static scene the decoder copies through skips
+# What the decoder copies through skips: a static textured scene (the paper's choice, App. B), and
+# any video clasp did not draw.
+TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 
 
 class BatchSampler:
@@ -54,7 +57,7 @@ class BatchSampler:
 
     def __init__(
         self,
-        split: Split | BairSplit,
+        split: Split | BairSplit | ClipSplit,
         length: int,
         batch: int,
         seed: int,
@@ -145,7 +148,7 @@ def _gather(obj: dict, world: int) -> list[dict]:
     return out
 
 
-def check_data(ds: ReacherDataset | BairDataset, cfg: ModelConfig) -> None:
+def check_data(ds: ReacherDataset | BairDataset | ClipDataset, cfg: ModelConfig) -> None:
     """The dataset must match the model's image size and be long enough."""
     if ds.image_size != cfg.image_size:
         raise ClaspError(f"dataset {ds.root} has {ds.image_size}px frames; the model preset expects {cfg.image_size}px")
@@ -166,13 +169,16 @@ def train(
     dataset: str = "reacher",
     steps_override: int | None = None,
     skips: bool | None = None,
+    camera: str | None = None,
+    labels: str | None = None,
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics.
 
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `skips` None: decoder skips for textured scenes (the backgrounds
-    variant, BAIR), the paper's choice; a uniform background needs none. SIGINT and SIGTERM end the step under way, save it and raise
+    variant, BAIR, video clasp did not make), the paper's choice; a uniform background needs none.
+    `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM end the step under way, save it and raise
     Interrupted; `--resume` continues from it exactly.
     """
     rank, world = _dist_info()
@@ -190,23 +196,35 @@ def train(
         raise ClaspError(f"{out} already holds a run (pass --resume to continue it)")
     if resume:
         doc = read_config(last)
-        model_cfg = ModelConfig.from_dict(doc["model"])
+        try:
+            model_cfg = ModelConfig.from_dict(doc["model"])
+        except (ValueError, TypeError) as e:
+            raise ClaspError(f"{last} has a model config this clasp cannot build ({e})") from None
         # A resumed run keeps its configuration and data; only the step target and, when asked
         # for, the learning rate (to anneal a run in stages) may change.
         changed = {"steps": steps_override, "lr": lr_override}
-        train_cfg = TrainConfig(**{**doc["train"], **{k: v for k, v in changed.items() if v is not None}})
+        try:
+            train_cfg = TrainConfig(**{**doc["train"], **{k: v for k, v in changed.items() if v is not None}})
+        except TypeError as e:
+            raise ClaspError(
+                f"{last}/config.json: its training configuration is not one this clasp reads ({e})"
+            ) from None
+        checked_numbers(list(train_cfg.to_dict().values()), f"{last}/config.json: the training configuration", 0)
         if data is None:
             data, dataset = Path(doc["data"]["root"]), doc["data"].get("dataset", "reacher")
+        camera, labels = doc["data"].get("camera", camera), doc["data"].get("labels", labels)
     if data is None:
         raise ClaspError("give --data DIR: the dataset to train on")
     if train_cfg.labeled and not model_cfg.labeled:
         raise ClaspError(
             "--labeled applies to --model supervised or agrawal; CLASP and the baseline train on unlabeled video"
         )
-    ds = open_dataset(data, dataset)
+    ds = open_dataset(data, dataset, model_cfg.image_size, camera, labels, show_progress and rank == 0)
     if not resume:
         if ds.variant == "bair" and model_cfg.labeled:
-            raise ClaspError(f"--model {model_cfg.kind} trains on the reacher's angle labels; on BAIR train clasp or baseline")
+            raise ClaspError(
+                f"--model {model_cfg.kind} trains on the reacher's angle labels; on BAIR train clasp or baseline"
+            )
         model_cfg = replace(model_cfg, skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED)
     check_data(ds, model_cfg)
     if model_cfg.labeled and not resume:
@@ -227,13 +245,13 @@ def train(
             raise ClaspError(f"{out} was trained on {trainer['world']} processes; resume it on as many, not {world}")
         step = trainer["step"]
         if train_cfg.steps <= step:
-            raise ClaspError(
-                f"{out} is at step {step} already; pass --steps greater than {step} to continue it"
-            )
+            raise ClaspError(f"{out} is at step {step} already; pass --steps greater than {step} to continue it")
         sampler.rng.bit_generator.state = trainer["ranks"][rank]["sampler"]
         _set_rng_state(trainer["ranks"][rank]["rng"])
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     test = ds.split("test")
+    if len(test) == 0:
+        raise ClaspError(f"{data} has no test clips: it needs at least two episodes long enough (one is held out)")
     config = {
         "train": train_cfg.to_dict(),
         "preset": preset_name,
@@ -278,18 +296,21 @@ def train(
         "loss {task.fields[loss]:.1f} rec {task.fields[rec]:.1f} KLz {task.fields[kl_z]:.2f} "
         "KLν {task.fields[kl_nu]:.2f} {task.fields[sps]:.2f} step/s"
     )
-    with progress_bar(
-        "train",
-        train_cfg.steps,
-        unit="steps",
-        enabled=show_progress and is_main,
-        fields=fields,
-        loss=0.0,
-        rec=0.0,
-        kl_z=0.0,
-        kl_nu=0.0,
-        sps=0.0,
-    ) as bar, StopSignals() as stop:
+    with (
+        progress_bar(
+            "train",
+            train_cfg.steps,
+            unit="steps",
+            enabled=show_progress and is_main,
+            fields=fields,
+            loss=0.0,
+            rec=0.0,
+            kl_z=0.0,
+            kl_nu=0.0,
+            sps=0.0,
+        ) as bar,
+        StopSignals() as stop,
+    ):
         bar.advance(step)
         while step < train_cfg.steps:
             model.train()
@@ -327,20 +348,21 @@ def train(
     return {"step": step, **logs}
 
 
-def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit) -> dict:
-    """The numbers logged during training: what z carries and transplant error (on BAIR, which has
-    no detector, what z carries only); for the supervised model its prediction error, for the
-    forward/inverse model its inverse error."""
+def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit | ClipSplit) -> dict:
+    """The numbers logged during training: what z carries and transplant error (without an angle
+    detector, what z carries only); for the supervised model its prediction error, for the
+    forward/inverse model its inverse error. A small test split is measured once, not resampled."""
+    pairs = min(1000, len(test) * (test.frames.shape[1] - 1))
     if model.cfg.forward_inverse:
         return {"inverse_mean_err": inverse_error(model, test, n=100)}
     if model.cfg.supervised:
         pred = prediction_error(model, None, test, n=100)
         return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
-    if isinstance(test, BairSplit):
-        return {"latent": latent_report(model, test, n=1000)[0]}
-    tr = transplant_eval(model, test, n=100)
+    if not isinstance(test, Split):
+        return {"latent": latent_report(model, test, n=pairs)[0]}
+    tr = transplant_eval(model, test, n=min(100, len(test)))
     return {
-        "latent": latent_report(model, test, n=1000)[0],
+        "latent": latent_report(model, test, n=pairs)[0],
         "transplant_mean_err": tr.get("mean"),
         "transplant_per_step": tr.get("per_step_mean"),
     }
@@ -356,7 +378,7 @@ def inverse_error(model: ForwardInverse, test: Split, n: int = 100) -> float:
 
 
 @torch.no_grad()
-def write_samples(model: CLASP, split: Split | BairSplit, folder: Path, step: int, n: int = 6) -> None:
+def write_samples(model: CLASP, split: Split | BairSplit | ClipSplit, folder: Path, step: int, n: int = 6) -> None:
     """GIFs (paper Fig. 8): ground truth | posterior reconstruction | prior samples, per row
     (the supervised model: ground truth | prediction from the true actions)."""
     model.eval()

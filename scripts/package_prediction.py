@@ -16,6 +16,7 @@ import json
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,6 +29,19 @@ SHARED_ROWS = ("Start State", "Random", "Start Position")
 def clasp(*args: str) -> dict:
     cmd = [sys.executable, "-m", "clasp_cli.cli", *args]
     return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+
+
+def fit_into(name: str, data: str, labeled: str = "100") -> dict:
+    """Fit a map for a checkpoint being packaged: `clasp fit-map` never writes into checkpoints/,
+    so it fits into a scratch copy, and the map files are moved in here, deliberately."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / name
+        doc = clasp(
+            "fit-map", "--checkpoint", str(CKPTS / name), "--data", data, "--labeled", labeled, "--out", str(out)
+        )
+        for f in ("map.json", "map.safetensors"):
+            shutil.copy(out / f, CKPTS / name / f)
+    return doc
 
 
 def checkpoints(names: tuple[str, ...]) -> list[str]:
@@ -67,7 +81,7 @@ def main() -> None:
     ap.add_argument("--command-supervised", required=True)
     ap.add_argument("--command-agrawal", required=True)
     args = ap.parse_args()
-    maps = {n: clasp("fit-map", "--checkpoint", str(CKPTS / n), "--data", str(args.data)) for n in VIDEO[:2]}
+    maps = {n: fit_into(n, str(args.data)) for n in VIDEO[:2]}
     trained = {
         "reacher-supervised": (copy_run(args.supervised, "reacher-supervised", args.data), args.command_supervised),
         "reacher-agrawal": (copy_run(args.agrawal, "reacher-agrawal", args.data), args.command_agrawal),

@@ -4,7 +4,7 @@ python scripts/package_variants.py --variant backgrounds --run RUN --data DATA -
     [--map-data LABELED] --command-data "clasp gen-data ..." --command-train "clasp train ..."
 
 - copies RUN/last into checkpoints/reacher-VARIANT-clasp (no optimizer state) and fits its
-  100-sequence map in place; fits 1,000- and 10,000-sequence maps into MAPS_DIR (not shipped);
+  100-sequence map into it (through a scratch copy: fit-map never writes into checkpoints/); fits 1,000- and 10,000-sequence maps into MAPS_DIR (not shipped);
   the maps are fit on LABELED's training split (default DATA): for agents, labeled sequences of the
   agent the model is tested on (the paper, App. G.2), i.e. the plain reacher's held-out arm;
 - Table 1 (`clasp predict --data DATA --sequences 1000`) and Table 2 (`clasp servo --episodes 200`,
@@ -18,7 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
-from package_prediction import CKPTS, clasp, copy_run
+from package_prediction import CKPTS, clasp, copy_run, fit_into
 
 LABELS = (100, 1000, 10000)
 
@@ -37,7 +37,7 @@ def main() -> None:
     path = CKPTS / name
     info = copy_run(args.run, name, args.data)
     labeled = str(args.map_data or args.data)
-    fits = {100: clasp("fit-map", "--checkpoint", str(path), "--data", labeled, "--labeled", "100")}
+    fits = {100: fit_into(name, labeled)}
     mapped = {100: str(path)}
     args.maps.mkdir(parents=True, exist_ok=True)
     for n in LABELS[1:]:

@@ -4,11 +4,16 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import torch
 from typer.testing import CliRunner, Result
 
 from clasp_cli.cli import app
 from clasp_cli.data.generate import GenConfig, generate
 from clasp_cli.model.config import TrainConfig
+
+# The tests' models are tiny: one thread each, so that the suite does not spin-wait beside another job
+# (the product chooses its own thread counts by the size of the work: clasp_cli.device.threads).
+torch.set_num_threads(1)
 
 # A model small enough to train in a test: 64×64 frames, every width tiny.
 TINY = {

@@ -55,7 +55,9 @@ def test_gen_data_and_eval_angle_end_to_end(tmp_path: Path) -> None:
 
 def test_bad_inputs_fail_in_one_line(tmp_path: Path, tiny_plain: Path) -> None:
     one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--variant", "neon"), "unknown variant")
-    one_line_error(run("gen-data", "--out", str(tmp_path / "x"), "--train", "0"), "--train must be in [1, 1e+09], got 0")
+    one_line_error(
+        run("gen-data", "--out", str(tmp_path / "x"), "--train", "0"), "--train must be in [1, 1e+09], got 0"
+    )
     one_line_error(run("gen-data", "--out", str(tiny_plain), "--train", "1", "--test", "1"), "not empty")
     assert not (tmp_path / "x").exists()
     (tmp_path / "notes.txt").write_text("hi")
@@ -136,4 +138,7 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     assert (t["steps"], t["batch_size"], t["lr"], t["lr_drop_step"]) == (1, 2, 0.001, 60)
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r2"), "--model", "svg"), "unknown model")
-    one_line_error(run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"), "--steps must be in [1, 1e+09], got 0")
+    one_line_error(
+        run("train", "--data", str(data), "--out", str(tmp_path / "r3"), "--steps", "0"),
+        "--steps must be in [1, 1e+09], got 0",
+    )

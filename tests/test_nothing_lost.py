@@ -6,8 +6,6 @@ import json
 import math
 import shlex
 import shutil
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, get_args, get_origin, get_type_hints
@@ -118,20 +116,16 @@ def test_a_blank_input_is_said_wherever_the_detector_sees_no_arm(tiny_mapped: Pa
     assert res.exit_code == 0 and "no arm detected in the donor" in res.stderr
 
 
-def test_an_empty_mp4_is_one_line_and_ffmpeg_stays_silent(tmp_path: Path) -> None:
+def test_an_empty_mp4_is_one_line_and_ffmpeg_stays_silent(tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
+    """capfd sees what FFmpeg would write to the process's own stderr, beside the CLI's line."""
     empty = tmp_path / "empty.mp4"
     empty.write_bytes(b"")
     broken = tmp_path / "broken.mp4"
     broken.write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"\x00" * 64)
     for video in (empty, broken):
-        res = subprocess.run(
-            [sys.executable, "-m", "clasp_cli.cli", "predict", str(video), "--actions", "10"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert res.returncode == 2
-        assert res.stderr.strip().splitlines() == [f"clasp: error: {video} is not a readable video (no frames decoded)"]
+        res = run("predict", video, "--actions", "10")
+        one_line_error(res, f"{video} is not a readable video (no frames decoded)")
+        assert capfd.readouterr().err == ""
 
 
 def test_train_with_nothing_but_the_dataset_trains(
@@ -147,7 +141,10 @@ def test_train_with_nothing_but_the_dataset_trains(
     assert res.exit_code == 0, res.output
     lines = res.stderr.splitlines()
     data = tmp_path / "home" / "datasets" / "reacher-plain-seed0"
-    assert lines[0] == f"clasp: data: {data} (rendering it: first use)" and lines[1] == "clasp: run folder: runs/reacher-clasp"
+    assert (
+        lines[0] == f"clasp: data: {data} (rendering it: first use)"
+        and lines[1] == "clasp: run folder: runs/reacher-clasp"
+    )
     assert json.loads((data / "manifest.json").read_text())["counts"] == {"train": 16, "test": 2}
     assert (tmp_path / "runs" / "reacher-clasp" / "last" / "model.safetensors").is_file()
     res = run("train", "--steps", 1, "--batch-size", 2, "--eval-every", 1000)  # again: a new folder, same data
@@ -196,3 +193,25 @@ def test_help_shows_no_type_placeholders() -> None:
         assert res.exit_code == 0
         for placeholder in ("<bool>", "<int>", "<float>", "<str>", "<list"):
             assert placeholder not in res.output, (command, res.output)
+
+
+def test_numbers_read_from_files_are_checked(tiny_plain: Path, tiny_mapped: Path, tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    shutil.copytree(tiny_plain, data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    (data / "manifest.json").write_text(json.dumps({**manifest, "action_range_deg": [0, float("nan")]}))
+    one_line_error(run("eval-angle", data), "action_range_deg must be finite numbers")
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_mapped, ckpt)
+    doc = json.loads((ckpt / "map.json").read_text())
+    (ckpt / "map.json").write_text(json.dumps({**doc, "action_range_deg": [0, float("inf")]}))
+    res = run("predict", EXAMPLES / "start.png", "--actions", "10", "--checkpoint", ckpt, "--out", tmp_path / "p.mp4")
+    one_line_error(res, "action_range_deg must be finite numbers")
+    labels = json.loads((tiny_plain / "preview" / "labels.json").read_text())
+    first = next(iter(labels["items"]))
+    labels["items"] = {
+        first: {**labels["items"][first], "angles": [float("nan")] * len(labels["items"][first]["angles"])}
+    }
+    (tmp_path / "labels.json").write_text(json.dumps(labels))
+    res = run("eval-angle", tiny_plain / "preview" / first, "--truth", tmp_path / "labels.json")
+    one_line_error(res, "must be finite numbers")

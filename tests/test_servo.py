@@ -116,7 +116,18 @@ def test_servo_evaluation_mode_gives_table_2_rows(
     ckpts = [a for c in (tiny_mapped, tiny_supervised, tiny_agrawal) for a in ("--checkpoint", c)]
     fig = tmp_path / "fig6.png"
     res = run(
-        "servo", "--episodes", 3, *ckpts, "--control-steps", 2, "--horizon", 2, "--json", tmp_path / "t.json", "--plot", fig
+        "servo",
+        "--episodes",
+        3,
+        *ckpts,
+        "--control-steps",
+        2,
+        "--horizon",
+        2,
+        "--json",
+        tmp_path / "t.json",
+        "--plot",
+        fig,
     )
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "t.json").read_text())

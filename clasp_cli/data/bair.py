@@ -135,6 +135,11 @@ class BairSplit:
     def __len__(self) -> int:
         return len(self.frames)
 
+    @property
+    def state(self) -> _LazyArray:
+        """The agent's state per frame, as the latent probes read it: the end-effector position."""
+        return self.endeffector
+
 
 class BairDataset:
     """A folder holding the softmotion30_44k train/ and test/ TFRecord files."""

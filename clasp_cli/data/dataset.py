@@ -21,8 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.data.bair import BairDataset
-from clasp_cli.errors import ClaspError
-from clasp_cli.files import sha256_file
+from clasp_cli.data.clips import ClipDataset, open_clips
+from clasp_cli.data.lerobot import lerobot_source
+from clasp_cli.data.videos import videos_source
+from clasp_cli.errors import ClaspError, checked_numbers
+from clasp_cli.files import clasp_home, sha256_file
 from clasp_cli.sim.reacher import HALF_EXTENT
 
 FORMAT = "clasp-dataset"
@@ -84,6 +87,13 @@ class ReacherDataset:
                 f"{self.root}: dataset format version {self.manifest.get('format_version')} "
                 f"is not {FORMAT_VERSION}; regenerate it with this clasp"
             )
+        m = self.manifest
+        try:
+            checked_numbers([m["image_size"], m["seq_len"]], f"{mpath}: image_size and seq_len", 2, 10**5)
+            checked_numbers([m["counts"][s] for s in SPLITS], f"{mpath}: counts", 0, 10**9)
+            checked_numbers(m["action_range_deg"], f"{mpath}: action_range_deg", -360, 360)
+        except (KeyError, TypeError):
+            raise ClaspError(f"{mpath} lacks image_size, seq_len, counts or action_range_deg") from None
 
     @property
     def image_size(self) -> int:
@@ -139,12 +149,28 @@ class ReacherDataset:
                 raise ClaspError(f"dataset {self.root} is corrupt: checksum of {rel} does not match")
 
 
-def open_dataset(root: Path, kind: str = "reacher") -> ReacherDataset | BairDataset:
-    """A reacher dataset folder (gen-data) or, for kind 'bair', the BAIR archive's TFRecord folder."""
+KINDS = ("reacher", "bair", "lerobot", "videos")
+
+
+def open_dataset(
+    root: Path,
+    kind: str = "reacher",
+    size: int = 64,
+    camera: str | None = None,
+    labels: str | None = None,
+    show_progress: bool = True,
+) -> ReacherDataset | BairDataset | ClipDataset:
+    """A reacher dataset folder (gen-data), BAIR's TFRecord folder, a local LeRobot dataset or a
+    folder of videos. The last two are decoded once, at `size`, into a clip cache in
+    $CLASP_HOME/cache (data/clips.py); `camera` and `labels` choose what is read of a LeRobot one."""
     if kind == "bair":
         return BairDataset(root)
+    if kind == "lerobot":
+        return open_clips(lerobot_source(root, camera, labels), size, clasp_home() / "cache", show_progress)
+    if kind == "videos":
+        return open_clips(videos_source(root), size, clasp_home() / "cache", show_progress)
     if kind != "reacher":
-        raise ClaspError(f"unknown dataset {kind!r}: choose reacher or bair")
+        raise ClaspError(f"unknown dataset {kind!r}: choose one of {', '.join(KINDS)}")
     return ReacherDataset(root)
 
 

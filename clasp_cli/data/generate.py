@@ -29,7 +29,7 @@ from clasp_cli.data.dataset import (
 )
 from clasp_cli.data.labels import write_labels
 from clasp_cli.errors import ClaspError
-from clasp_cli.files import atomic_folder
+from clasp_cli.files import atomic_folder, clasp_home
 from clasp_cli.media import write_image, write_video
 from clasp_cli.progress import progress_bar
 from clasp_cli.sim.backgrounds import BackgroundSource, background_source
@@ -164,10 +164,8 @@ def staged_out(out: Path, overwrite: bool) -> Iterator[Path]:
             raise ClaspError(f"--out {out} is not empty (pass --overwrite to replace it)")
         if not written_by_gen_data(out):
             raise ClaspError(f"--out {out} holds files gen-data did not write: --overwrite replaces only a dataset")
-    parent = out.resolve().parent
-    if not parent.is_dir():
-        raise ClaspError(f"parent folder of --out does not exist: {parent}")
     try:
+        out.resolve().parent.mkdir(parents=True, exist_ok=True)
         with atomic_folder(out) as tmp:
             yield tmp
     except PermissionError as e:
@@ -281,14 +279,6 @@ def write_preview(ds: ReacherDataset, folder: Path, k: int) -> None:
 
 # `clasp train --dataset reacher` with no --data trains on this dataset: gen-data's defaults.
 DEFAULT_DATASET = GenConfig()
-
-
-def clasp_home() -> Path:
-    """Where clasp keeps what it makes for the user unasked (the default dataset): $CLASP_HOME,
-    else $XDG_CACHE_HOME/clasp, else ~/.cache/clasp."""
-    if os.environ.get("CLASP_HOME"):
-        return Path(os.environ["CLASP_HOME"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clasp"
 
 
 def default_dataset_path() -> Path:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clasp_cli.errors import ClaspError
+from clasp_cli.errors import ClaspError, checked_numbers
 from clasp_cli.eval.angle import per_step_mean
 
 
@@ -35,7 +35,7 @@ def _positions(value: object, where: str) -> np.ndarray:
             continue
         if not (isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) for c in p)):
             raise ClaspError(f"{where}: frame {t} is {p!r}, not [x, y] or null")
-        out[t] = p
+        out[t] = checked_numbers(p, f"{where}: frame {t}")
     return out
 
 

@@ -6,18 +6,23 @@ under a *non-linear* probe: linear probes miss codes that carry both, folded tog
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 
 from clasp_cli.data.bair import BairSplit
+from clasp_cli.data.clips import ClipSplit
 from clasp_cli.data.dataset import Split
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.tensors import to_tensor
 
 
-def frame_pairs(split: Split | BairSplit, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n random consecutive test pairs: frames (n, 2, S, S, 3), actions u (n,) or (n, 2), and the pose
-    before the action as features (n, k): cos/sin of the reacher's angle, BAIR's end-effector position."""
+def frame_pairs(
+    split: Split | BairSplit | ClipSplit, n: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n random consecutive test pairs: frames (n, 2, S, S, 3), actions u (n,) or (n, d), and the pose
+    before the action as features (n, k): cos/sin of the reacher's angle, else the split's state."""
     rng = np.random.default_rng(seed)
     seqs = rng.integers(0, len(split), n)
     ts = rng.integers(1, split.frames.shape[1], n)
@@ -25,11 +30,11 @@ def frame_pairs(split: Split | BairSplit, n: int, seed: int = 0) -> tuple[np.nda
     pairs = list(zip(seqs[order].tolist(), ts[order].tolist(), strict=True))
     frames = np.stack([split.frames[s, t - 1 : t + 1] for s, t in pairs])
     u = np.stack([split.actions[s, t - 1] for s, t in pairs]).astype(np.float64)
-    if isinstance(split, BairSplit):
-        pose = np.stack([split.endeffector[s, t - 1] for s, t in pairs]).astype(np.float64)
-    else:
+    if isinstance(split, Split):
         rad = np.radians(np.array([split.angles[s, t - 1] for s, t in pairs], np.float64))
         pose = np.stack([np.cos(rad), np.sin(rad)], 1)
+    else:  # BAIR's end-effector position, a LeRobot dataset's state (none for plain videos)
+        pose = np.stack([split.state[s, t - 1] for s, t in pairs]).astype(np.float64).reshape(n, -1)
     return frames, u, pose
 
 
@@ -63,7 +68,8 @@ def knn_r2(x: np.ndarray, y: np.ndarray, k: int = 10) -> float:
     preds, trues = [], []
     for tr, te in FOLDS:
         d = ((x[te, None, :] - x[None, tr, :]) ** 2).sum(-1)
-        nn_idx = np.argpartition(d, k, axis=1)[:, :k]
+        kk = min(k, d.shape[1] - 1)  # a small sample: fewer neighbours
+        nn_idx = np.argpartition(d, kk, axis=1)[:, :kk]
         preds.append(y[tr][nn_idx].mean(1))
         trues.append(y[te])
     return r2(np.concatenate(preds), np.concatenate(trues))
@@ -92,28 +98,40 @@ def probe_report(mu: np.ndarray, u: np.ndarray, pose: np.ndarray) -> tuple[dict,
     pcs = centred @ vt[:2].T
     pc1 = pcs[:, 0]
     u_cols = u.reshape(len(u), -1)
+    u_ok = np.isfinite(u_cols).all(1) & (u_cols.shape[1] > 0)  # unlabeled video: no action probes
+    pose_ok = np.isfinite(pose).all(1) & (pose.shape[1] > 0)
+
+    def probe(fn: Callable, x: np.ndarray, y: np.ndarray, ok: np.ndarray) -> float | None:
+        return round(fn(x[ok], y[ok]), 4) if ok.sum() >= 20 else None
+
     # |r| of PC1 with the action (its best-correlated component, for a 2-D action)
-    pearson = max(abs(float(np.corrcoef(pc1, c)[0, 1])) for c in u_cols.T) if pc1.std() > 0 else 0.0
+    pearson = None
+    if u_ok.sum() >= 20:
+        cols = u_cols[u_ok].T
+        pearson = max(abs(float(np.corrcoef(pc1[u_ok], c)[0, 1])) for c in cols) if pc1[u_ok].std() > 0 else 0.0
     # The other direction, weighted by variance as the PCA is: how much of z the action alone
     # explains. Probes of the pose *from* z miss codes that wind around the circle several times
     # (a sinusoid of the pose with k periods); z predicted from u catches any pose dependence.
-    z_var = mu.var(0)
-    z_from_u = float(np.average([knn_r2(u, mu[:, d]) for d in range(mu.shape[1])], weights=z_var + 1e-12))
+    z_from_u = None
+    if u_ok.sum() >= 20:
+        z_var = mu[u_ok].var(0)
+        per_dim = [knn_r2(u_cols[u_ok], mu[u_ok, d]) for d in range(mu.shape[1])]
+        z_from_u = round(float(np.average(per_dim, weights=z_var + 1e-12)), 4)
     report = {
         "pairs": int(len(mu)),
         "pca_var_ratio": [round(float(v), 4) for v in var[:3]],
-        "pc1_pearson_u": round(pearson, 4),
-        "knn_r2_u": round(knn_r2(mu, u), 4),
-        "knn_r2_pose": round(knn_r2(mu, pose), 4),
-        "linear_r2_u": round(linear_r2(mu, u), 4),
-        "linear_r2_pose": round(linear_r2(mu, pose), 4),
-        "knn_r2_z_from_u": round(z_from_u, 4),
+        "pc1_pearson_u": None if pearson is None else round(pearson, 4),
+        "knn_r2_u": probe(knn_r2, mu, u_cols, u_ok),
+        "knn_r2_pose": probe(knn_r2, mu, pose, pose_ok),
+        "linear_r2_u": probe(linear_r2, mu, u_cols, u_ok),
+        "linear_r2_pose": probe(linear_r2, mu, pose, pose_ok),
+        "knn_r2_z_from_u": z_from_u,
     }
     return report, pcs
 
 
 def latent_report(
-    model: CLASP, split: Split | BairSplit, n: int = 1000, seed: int = 0
+    model: CLASP, split: Split | BairSplit | ClipSplit, n: int = 1000, seed: int = 0
 ) -> tuple[dict, np.ndarray, np.ndarray]:
     """PCA of the posterior means of n test pairs, and what they predict (u, the pose).
 

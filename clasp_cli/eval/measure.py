@@ -9,7 +9,7 @@ import numpy as np
 
 from clasp_cli.data.dataset import ReacherDataset
 from clasp_cli.data.labels import read_label
-from clasp_cli.errors import ClaspError
+from clasp_cli.errors import ClaspError, checked_numbers
 from clasp_cli.eval.angle import METHODS, detect_angles, error_stats
 from clasp_cli.media import read_frames
 
@@ -61,7 +61,7 @@ def measure_angles(
         shape = frames.shape[:1]
         if truth is not None:
             label = read_label(truth, source)
-            true_angles = np.asarray(label.get("angles", []), np.float64)
+            true_angles = checked_numbers(label.get("angles", []), f"angles of {truth}")
             if true_angles.size != len(frames):
                 raise ClaspError(
                     f"truth for {source.name} has {true_angles.size} angles but the input has {len(frames)} frames"

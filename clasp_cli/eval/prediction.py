@@ -129,7 +129,9 @@ def evaluate_predict(
     for model, _, path, _ in loaded:
         check_size(ds.image_size, model, path)  # every checkpoint must fit the data before any row is computed
     for model, maps, path, doc in loaded:
-        rows.append({**model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path)), **task.model(model, maps)})
+        rows.append(
+            {**model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path)), **task.model(model, maps)}
+        )
     return {
         "notes": [note for *_, doc in loaded for note in doc["notes"]],
         "data": str(data),

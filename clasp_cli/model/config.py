@@ -150,7 +150,7 @@ class TrainConfig:
     sample_every: int = 2000
     checkpoint_every: int = 250
     grad_clip: float = 100.0
-    threads: int = 0  # 0: chosen by clasp_cli.device.train_threads
+    threads: int = 0  # 0: torch's default, one per core (training is large work)
     labeled: int = 0  # labeled models: train on the first N training sequences only (0: all)
 
     def to_dict(self) -> dict:
@@ -187,7 +187,11 @@ def build_config(
 ) -> tuple[ModelConfig, TrainConfig]:
     """The model and training configuration of a preset, a model kind and an objective, with
     `overrides` (None values ignored) for any field of either dataclass."""
-    for what, value, known in (("preset", preset, PRESETS), ("objective", objective, OBJECTIVES), ("model", kind, KINDS)):
+    for what, value, known in (
+        ("preset", preset, PRESETS),
+        ("objective", objective, OBJECTIVES),
+        ("model", kind, KINDS),
+    ):
         if value not in known:
             raise ValueError(f"unknown {what} {value!r}: choose one of {', '.join(known)}")
     given = {k: v for k, v in overrides.items() if v is not None}

@@ -59,7 +59,9 @@ class ForwardInverse(nn.Module):
         }
         return loss, logs
 
-    def forward(self, frames: torch.Tensor, actions: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    def forward(
+        self, frames: torch.Tensor, actions: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
         return self.loss(frames, actions=actions)
 

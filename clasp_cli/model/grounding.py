@@ -73,7 +73,10 @@ def fit_map_files(
         "model_step": read_config(path).get("step"),
         "model_sha256": model_digest(path),
         "train_errors": map_errors(maps, z, u),
-        "heldout": {"sequences": heldout, **map_errors(maps, z_te.reshape(-1, z_te.shape[-1]), u_te.reshape(-1, *u_te.shape[2:]))},
+        "heldout": {
+            "sequences": heldout,
+            **map_errors(maps, z_te.reshape(-1, z_te.shape[-1]), u_te.reshape(-1, *u_te.shape[2:])),
+        },
     }
     if out is None:
         save_maps(path, maps, info)

@@ -21,7 +21,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from clasp_cli.errors import ClaspError
+from clasp_cli.errors import ClaspError, checked_numbers
 from clasp_cli.files import atomic_path
 from clasp_cli.model.networks import mlp
 
@@ -145,4 +145,7 @@ def load_maps(folder: Path, device: torch.device | str = "cpu") -> tuple[ActionM
         raise ClaspError(f"checkpoint {folder}: the action map is corrupt ({str(e).splitlines()[0]})") from None
     if doc.get("kind") != MAP_KIND:
         raise ClaspError(f"checkpoint {folder}: map.json is not a clasp action map")
+    for key in ("action_range_deg", "action_range"):
+        if key in doc:
+            checked_numbers(doc[key], f"{folder / 'map.json'}: {key}")
     return maps.to(device).eval(), doc

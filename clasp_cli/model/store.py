@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError
+from clasp_cli.errors import ClaspError, checked_numbers
 from clasp_cli.files import atomic_folder
 from clasp_cli.model.checkpoint import load_model, model_digest, read_config
 from clasp_cli.model.clasp import CLASP
@@ -111,7 +111,7 @@ def load_predictor(
     model, path = load(checkpoint, device, need)
     if model.cfg.labeled:
         doc = read_config(path)
-        low, high = doc["data"]["action_range_deg"]
+        low, high = checked_numbers(doc["data"]["action_range_deg"], f"{path}/config.json: action_range_deg").tolist()
         labeled = doc["train"].get("labeled") or doc["data"].get("counts", {}).get("train", "all")
         return model, None, path, {"action_range_deg": [low, high], "labeled": labeled, "notes": []}
     if not has_maps(path):
