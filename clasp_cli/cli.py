@@ -263,7 +263,25 @@ def train_cmd(
     out: Annotated[
         Optional[Path], typer.Option(metavar="RUN", help="Run folder. Default: a new runs/DATASET-MODEL here.")
     ] = None,
-    dataset: Annotated[str, typer.Option(metavar="reacher|bair", help="What --data holds.")] = "reacher",
+    dataset: Annotated[
+        str,
+        typer.Option(
+            metavar="reacher|bair|lerobot|videos",
+            help="What --data holds: gen-data's reacher, BAIR's TFRecords, a local LeRobot dataset (v2.x, "
+            "v3.0), or a folder of videos / frame folders (one episode each).",
+        ),
+    ] = "reacher",
+    camera: Annotated[
+        Optional[str], typer.Option(metavar="KEY", help="LeRobot: the video feature (default: the only one).")
+    ] = None,
+    labels: Annotated[
+        Optional[str],
+        typer.Option(
+            metavar="SPEC",
+            help="LeRobot: the labels fit-map grounds, 'action' or 'delta:observation.state[0:2]' "
+            "(default: action where it is a move, else the state's change).",
+        ),
+    ] = None,
     model: Annotated[
         str,
         typer.Option(
@@ -334,7 +352,7 @@ def train_cmd(
         data = default_dataset()
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
-        dataset=dataset, steps_override=steps if resume else None, skips=skips,
+        dataset=dataset, steps_override=steps if resume else None, skips=skips, camera=camera, labels=labels,
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)
 
@@ -355,6 +373,10 @@ def fit_map_cmd(
             "for a packaged one (never written to).",
         ),
     ] = None,
+    labels: Annotated[
+        Optional[str],
+        typer.Option(metavar="SPEC", help="LeRobot: other labels than the checkpoint's (see `clasp train --help`)."),
+    ] = None,
     heldout: Annotated[int, typer.Option(metavar="N", help="Test sequences for the held-out errors.")] = 200,
     map_steps: Annotated[int, typer.Option(metavar="N", help="Optimisation steps of the maps.")] = 3000,
     seed: Seed = 0,
@@ -366,7 +388,7 @@ def fit_map_cmd(
     from clasp_cli.model.maps import MapFit
 
     fit = MapFit(steps=map_steps, seed=seed)
-    emit_json(fit_map_files(one(checkpoint), data, labeled, out, heldout, fit, device), json_out)
+    emit_json(fit_map_files(one(checkpoint), data, labeled, out, heldout, fit, device, labels), json_out)
 
 
 @app.command("transplant")

@@ -200,7 +200,8 @@ def _decode_video(
                 times.append(float(f.time) if f.time is not None else len(times) / fps)
                 frames.append(letterbox(f.to_ndarray(format="rgb24"), size))
     except (av.FFmpegError, ValueError, OSError) as e:
-        raise ClaspError(f"{path} cannot be decoded (episodes {names}): {str(e).splitlines()[0]}") from None
+        reason = getattr(e, "strerror", None) or str(e).splitlines()[0]
+        raise ClaspError(f"{path} cannot be decoded (episodes {names}): {reason}") from None
     t = np.asarray(times)
     if len(t) == 0:
         raise ClaspError(f"{path} decodes to no frames (episodes {names})")

@@ -87,10 +87,11 @@ def _ray_peak(theta: np.ndarray, w: np.ndarray) -> float:
 
 
 def detector_for(variant: str) -> str | None:
-    """The method that measures a dataset variant (README, "Measuring the angle"); None for BAIR,
-    which has no arm angle. Edges fail on textured backgrounds, where the arm's colour still works."""
-    if variant == "bair":
-        return None
+    """The method that measures a reacher variant (docs/model.md, the angle detector); None for
+    data with no reacher arm (BAIR, LeRobot datasets, videos). Edges fail on textured
+    backgrounds, where the arm's colour still works."""
+    if variant not in ("plain", "backgrounds", "agents"):
+        return None  # BAIR, a LeRobot dataset, a folder of videos: no reacher arm
     return "color" if variant == "backgrounds" else "edges"
 
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
+from clasp_cli.data.clips import ClipArray, ClipSplit
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
@@ -20,19 +21,45 @@ from clasp_cli.model.store import check_size, checkpoint_name, copy_checkpoint, 
 DEFAULT_LABELED = 100  # the paper's few labeled sequences
 
 
+def labeled_only(split: object) -> object:
+    """The sequences of a split whose every label is known: a clip split's unlabeled ones dropped."""
+    if not isinstance(split, ClipSplit):
+        return split
+    known = np.isfinite(split.actions[:]).all(axis=(1, 2))
+    return replace(
+        split,
+        frames=ClipArray(split.frames.flat, split.frames.first[known], split.frames.length),
+        actions=ClipArray(split.actions.flat, split.actions.first[known], split.actions.length),
+        state=ClipArray(split.state.flat, split.state.first[known], split.state.length),
+    )
+
+
 @threads(1)  # small work: one thread (clasp_cli.device.threads)
 def fit_map_files(
-    checkpoint: str | None, data: Path, labeled: int | None, out: Path | None, heldout: int, fit: MapFit, device: str
+    checkpoint: str | None,
+    data: Path,
+    labeled: int | None,
+    out: Path | None,
+    heldout: int,
+    fit: MapFit,
+    device: str,
+    labels: str | None = None,
 ) -> dict:
     """Fit MLP_lat and MLP_act on `labeled` training sequences (default 100, or all there are) of a
     frozen model and save them: into the checkpoint, or with a copy of the model into `out`. A
-    packaged checkpoint is never written to: without `out`, a new folder in the working directory."""
+    packaged checkpoint is never written to: without `out`, a new folder in the working directory.
+    Sequences whose labels are not all known (a video without labels) are passed over; `labels`
+    reads other labels of a LeRobot dataset than those the checkpoint was trained with."""
     model, path = load(checkpoint, device)
     if model.cfg.labeled:
         raise ClaspError(f"checkpoint {path} is a labeled baseline: it takes actions directly and needs no map")
-    ds = open_dataset(data, read_config(path)["data"].get("dataset", "reacher"))
+    trained_on = read_config(path)["data"]
+    kind = trained_on.get("dataset", "reacher")
+    ds = open_dataset(data, kind, model.cfg.image_size, trained_on.get("camera"), labels or trained_on.get("labels"))
     check_size(ds.image_size, model, path)
-    train, test = ds.split("train"), ds.split("test")
+    if getattr(ds, "action_dim", 1) == 0:
+        raise ClaspError(f"{data} has no labels to ground the map on (LeRobot: --labels COLUMN; videos: labels.json)")
+    train, test = labeled_only(ds.split("train")), labeled_only(ds.split("test"))
     notes = []
     if labeled is None:
         labeled = min(DEFAULT_LABELED, len(train))
