@@ -211,38 +211,63 @@ def gen_data(
     dataset: Annotated[
         str,
         typer.Option(
-            metavar="reacher|bair", help="reacher (pybullet), or bair: small synthetic files in BAIR's format."
+            metavar="reacher|pusht|bair",
+            help="reacher (pybullet); pusht (gym-pusht's PushT, written as a LeRobot v3.0 dataset; "
+            "pip install 'clasp[pusht]'); bair: small synthetic files in BAIR's format.",
         ),
     ] = "reacher",
     variant: Annotated[str, typer.Option(metavar="plain|backgrounds|agents", help="The reacher's variant.")] = "plain",
-    train: Annotated[int, typer.Option("--train", metavar="N", help="Training sequences.")] = 10000,
-    test: Annotated[int, typer.Option("--test", metavar="N", help="Test sequences.")] = 1000,
-    seq_len: Annotated[int, typer.Option(metavar="N", help="Frames per sequence.")] = 20,
-    size: Annotated[int, typer.Option(metavar="PX", help="Image size in pixels (square).")] = 64,
+    train: Annotated[
+        Optional[int],
+        typer.Option("--train", metavar="N", help="Training sequences (reacher 10,000; pusht 180 episodes)."),
+    ] = None,
+    test: Annotated[
+        Optional[int], typer.Option("--test", metavar="N", help="Test sequences (reacher 1,000; pusht 20 episodes).")
+    ] = None,
+    seq_len: Annotated[
+        Optional[int], typer.Option(metavar="N", help="Frames per sequence or episode (reacher 20; pusht 100).")
+    ] = None,
+    size: Annotated[
+        Optional[int], typer.Option(metavar="PX", help="Image size, square (reacher 64; pusht 96).")
+    ] = None,
     seed: Annotated[int, typer.Option(metavar="N", help="The same seed gives the same dataset.")] = 0,
     workers: Annotated[int, typer.Option(metavar="N", help="Parallel render processes (0: one per core).")] = 0,
     preview: Annotated[
-        int, typer.Option(metavar="K", help="Also write the first K test sequences to OUT/preview/.")
+        int, typer.Option(metavar="K", help="Also write the first K test sequences (pusht: episodes) to OUT/preview/.")
     ] = 0,
-    action_min: Annotated[float, typer.Option(metavar="DEG", help="Smallest CCW rotation per frame.")] = 0.0,
-    action_max: Annotated[float, typer.Option(metavar="DEG", help="Largest CCW rotation per frame.")] = 40.0,
+    action_min: Annotated[float, typer.Option(metavar="DEG", help="Reacher: smallest CCW rotation per frame.")] = 0.0,
+    action_max: Annotated[float, typer.Option(metavar="DEG", help="Reacher: largest CCW rotation per frame.")] = 40.0,
     backgrounds: Annotated[
         str,
         typer.Option(metavar="SOURCE", help="backgrounds variant: procedural, a folder of images, or cifar10:PATH."),
     ] = "procedural",
-    supersample: Annotated[int, typer.Option(metavar="K", help="Render at K× the size and area-average.")] = 3,
+    supersample: Annotated[int, typer.Option(metavar="K", help="Reacher: render at K× the size and area-average.")] = 3,
+    codec: Annotated[
+        str, typer.Option(metavar="av1|h264", help="PushT: the MP4s' codec (LeRobot's default AV1).")
+    ] = "av1",
     overwrite: Annotated[bool, typer.Option(help="Replace a dataset that gen-data wrote in --out.")] = False,
     json_out: JsonOut = None,
 ) -> None:
-    """Simulate the reacher in pybullet and write a dataset (frames, actions, angles, manifest)."""
+    """Make a dataset: the reacher in pybullet (frames, actions, angles, manifest), PushT episodes
+    as a LeRobot dataset, or BAIR-format test files."""
     from clasp_cli.data.generate import GenConfig, generate, generate_bair_synthetic
 
     if dataset == "bair":
-        emit_json(generate_bair_synthetic(out, train, test, seed, overwrite), json_out)
+        emit_json(generate_bair_synthetic(out, train or 512, test or 64, seed, overwrite), json_out)
+        return
+    if dataset == "pusht":
+        from clasp_cli.data.pusht import generate_pusht
+
+        if codec not in ("av1", "h264"):
+            raise ClaspError(f"--codec must be av1 or h264, got {codec!r}")
+        made = generate_pusht(out, train or 180, test or 20, seq_len or 100, size or 96, seed, workers, preview,
+                              overwrite, codec)  # fmt: skip
+        emit_json(made, json_out)
         return
     if dataset != "reacher":
-        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
-    cfg = GenConfig(variant, train, test, seq_len, size, seed, action_min, action_max, supersample, backgrounds)
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher, pusht or bair")
+    cfg = GenConfig(variant, train or 10000, test or 1000, seq_len or 20, size or 64, seed, action_min, action_max,
+                    supersample, backgrounds)  # fmt: skip
     result = generate(cfg, out, workers=workers, preview=preview, overwrite=overwrite)
     manifest = result.pop("manifest")
     result.update(variant=manifest["variant"], counts=manifest["counts"], sha256=manifest["checksums"]["sha256"])

@@ -142,13 +142,29 @@ def write_video(path: Path, frames: np.ndarray, fps: float = 5.0) -> None:
             raise ClaspError(f"could not write video {path} ({e})") from None
 
 
+def letterbox(frame: np.ndarray, size: int) -> np.ndarray:
+    """Resize (H, W, 3) to (size, size, 3), the aspect kept: the longer side fits, black bars pad
+    the shorter one (centred). Area interpolation when shrinking."""
+    h, w = frame.shape[:2]
+    if (h, w) == (size, size):
+        return frame
+    scale = size / max(h, w)
+    nh, nw = max(1, round(h * scale)), max(1, round(w * scale))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    small = cv2.resize(np.ascontiguousarray(frame), (nw, nh), interpolation=interp)
+    out = np.zeros((size, size, 3), np.uint8)
+    top, left = (size - nh) // 2, (size - nw) // 2
+    out[top : top + nh, left : left + nw] = small
+    return out
+
+
 def fit_size(frames: np.ndarray, size: int, what: str, notes: list[str]) -> np.ndarray:
-    """Resize frames to a model's square size (area interpolation), noting it for the user."""
+    """Frames letterboxed to a model's square size, noting it for the user."""
     h, w = frames.shape[1:3]
     if (h, w) == (size, size):
         return frames
-    notes.append(f"{what} resized from {w}x{h} to {size}x{size}")
-    return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
+    notes.append(f"{what} resized from {w}x{h} to {size}x{size}" + (" (the aspect kept: black bars)" if h != w else ""))
+    return np.stack([letterbox(f, size) for f in frames])
 
 
 def read_image(path: Path) -> np.ndarray:

@@ -12,7 +12,7 @@ from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles
 from clasp_cli.eval.tables import rounded
-from clasp_cli.media import read_frames, write_video
+from clasp_cli.media import fit_size, read_frames, write_video
 from clasp_cli.model.inference import predict
 from clasp_cli.model.store import load_predictor
 from clasp_cli.transplant import nothing_seen
@@ -35,13 +35,8 @@ def predict_files(
     else:
         check_range(u, *doc["action_range_deg"])
     size = model.cfg.image_size
-    frames = read_frames(start)
-    if frames.shape[1:3] != (size, size):
-        raise ClaspError(
-            f"start {start} is {frames.shape[2]}x{frames.shape[1]}; the model takes {size}x{size} frames "
-            f"(resize it, or use a checkpoint trained at that size)"
-        )
     notes = list(doc["notes"])
+    frames = fit_size(read_frames(start), size, "start", notes)
     # The supervised model needs the actions between conditioning frames, which a video does not carry.
     keep = 1 if model.cfg.supervised else model.cfg.n_cond
     if len(frames) > keep:

@@ -13,10 +13,10 @@ from conftest import one_line_error
 from conftest import run_cli as run
 from lerobot_data import episode, write_lerobot
 
-from clasp_cli.data.clips import CLIP_LEN, letterbox
+from clasp_cli.data.clips import CLIP_LEN
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.errors import ClaspError
-from clasp_cli.media import write_image, write_video
+from clasp_cli.media import letterbox, write_image, write_video
 
 
 @pytest.fixture(autouse=True)

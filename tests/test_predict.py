@@ -107,9 +107,10 @@ def test_predict_bad_inputs_fail_in_one_line_and_write_nothing(
         res = run("predict", start, "--out", out, *extra)
         assert res.exit_code == 2, (extra, res.output)
         assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
-    res = run("predict", big, "--actions", "10", "--checkpoint", tiny_mapped, "--out", out)
-    assert res.exit_code == 2 and "is 96x96; the model takes 64x64" in res.stderr
     assert not out.exists() and not list(tmp_path.glob(".*"))
+    # a start of another size is letterboxed to the model's, and said
+    res = run("predict", big, "--actions", "10", "--checkpoint", tiny_mapped, "--out", out)
+    assert res.exit_code == 0 and "start resized from 96x96 to 64x64" in res.stderr and out.is_file()
 
 
 def test_predict_evaluation_mode_gives_table_1_rows(

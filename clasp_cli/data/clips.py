@@ -28,7 +28,6 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from clasp_cli.errors import ClaspError
@@ -64,26 +63,14 @@ class Source:
     decode: Callable[[int], Iterator[tuple[Episode, np.ndarray]]]  # size → (episode, (T, S, S, 3))
     describe: dict  # camera, labels spec, fps, ...
     frame_options: tuple[str, ...] = ("camera",)  # the keys of `describe` that shape the frames
+    test: frozenset[int] | None = None  # the source's own held-out episodes (LeRobot's "splits")
 
 
-def letterbox(frame: np.ndarray, size: int) -> np.ndarray:
-    """Resize (H, W, 3) to (size, size, 3), the aspect kept: the longer side fits, black bars pad
-    the shorter one (centred). Area interpolation when shrinking."""
-    h, w = frame.shape[:2]
-    if (h, w) == (size, size):
-        return frame
-    scale = size / max(h, w)
-    nh, nw = max(1, round(h * scale)), max(1, round(w * scale))
-    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-    small = cv2.resize(np.ascontiguousarray(frame), (nw, nh), interpolation=interp)
-    out = np.zeros((size, size, 3), np.uint8)
-    top, left = (size - nh) // 2, (size - nw) // 2
-    out[top : top + nh, left : left + nw] = small
-    return out
-
-
-def test_episodes(kept: list[Episode]) -> list[Episode]:
-    """Every TEST_EVERY-th episode, or the last one where there are fewer (none of a single one)."""
+def test_episodes(kept: list[Episode], named: frozenset[int] | None = None) -> list[Episode]:
+    """The source's own test episodes where it names them; else every TEST_EVERY-th episode, or the
+    last one where there are fewer (none of a single one)."""
+    if named:
+        return [e for e in kept if e.index in named]
     if len(kept) >= TEST_EVERY:
         return kept[TEST_EVERY - 1 :: TEST_EVERY]
     return kept[-1:] if len(kept) > 1 else []
@@ -108,7 +95,7 @@ def build_cache(source: Source, folder: Path, size: int, show_progress: bool = T
             f"{source.root}: no episode is long enough for a {CLIP_LEN}-frame clip (the longest has {longest} frames)"
         )
     total = sum(e.length for e in kept)
-    test = {e.index for e in test_episodes(kept)}
+    test = {e.index for e in test_episodes(kept, source.test)}
     with atomic_folder(folder) as tmp:
         frames = np.lib.format.open_memmap(tmp / "frames.npy", mode="w+", dtype=np.uint8, shape=(total, size, size, 3))
         first, episode, split, offsets = [], [], [], {}

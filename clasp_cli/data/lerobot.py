@@ -25,8 +25,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from clasp_cli.data.clips import Episode, Source, letterbox
+from clasp_cli.data.clips import Episode, Source
 from clasp_cli.errors import ClaspError, checked_numbers
+from clasp_cli.media import letterbox
 
 INFO_PATH = "meta/info.json"
 LEGACY_EPISODES_PATH = "meta/episodes.jsonl"
@@ -272,4 +273,120 @@ def lerobot_source(root: Path, camera: str | None = None, labels: str | None = N
         p for p in [root / LEGACY_EPISODES_PATH] if p.is_file()
     ]
     describe = {"camera": camera, "labels": spec or None, "codebase_version": info["codebase_version"], "fps": fps}
-    return Source("lerobot", root, [f for f in files if f.is_file()], episodes, decode, describe)
+    test = _split(info, "test", root)
+    return Source("lerobot", root, [f for f in files if f.is_file()], episodes, decode, describe, test=test)
+
+
+def _split(info: dict, name: str, root: Path) -> frozenset[int] | None:
+    """The episodes of a named split of info.json ("splits": {"test": "90:100"}), where it has one."""
+    spec = (info.get("splits") or {}).get(name)
+    if spec is None:
+        return None
+    try:
+        lo, hi = (int(v) for v in str(spec).split(":"))
+    except ValueError:
+        raise ClaspError(f"{root / INFO_PATH}: split {name!r} is {spec!r}, not 'first:end'") from None
+    return frozenset(range(lo, hi))
+
+
+V3_DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+V3_VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+CODECS = {"av1": "libsvtav1", "h264": "libx264"}  # LeRobot encodes AV1 by default
+
+
+def _feature(values: np.ndarray, names: list[str] | None) -> dict:
+    return {"dtype": "float32", "shape": [int(values.shape[1])], "names": names}
+
+
+def write_v3(
+    root: Path,
+    episodes: list[dict],
+    fps: int,
+    video_key: str,
+    task: str,
+    names: dict[str, list[str]],
+    codec: str = "av1",
+    splits: dict[str, str] | None = None,
+) -> dict:
+    """Write episodes as a LeRobot v3.0 dataset in one data file and one video file (the layout of
+    LeRobot's own datasets of this size). Each episode is {"frames": (T, H, W, 3) uint8, and per
+    feature name (T, d) float32 columns}; `names` gives each feature's component names. Returns
+    info.json."""
+    h, w = episodes[0]["frames"].shape[1:3]
+    columns = [k for k in episodes[0] if k != "frames"]
+    lengths = [len(e["frames"]) for e in episodes]
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
+    info = {
+        "codebase_version": "v3.0",
+        "robot_type": task,
+        "total_episodes": len(episodes),
+        "total_frames": int(sum(lengths)),
+        "total_tasks": 1,
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 500,
+        "fps": fps,
+        "splits": splits or {"train": f"0:{len(episodes)}"},
+        "data_path": V3_DATA_PATH,
+        "video_path": V3_VIDEO_PATH,
+        "features": {
+            video_key: {
+                "dtype": "video",
+                "shape": [h, w, 3],
+                "names": ["height", "width", "channel"],
+                "info": {"video.fps": fps, "video.codec": codec, "video.pix_fmt": "yuv420p", "has_audio": False},
+            },
+            **{c: _feature(episodes[0][c], names.get(c)) for c in columns},
+            **{
+                k: {"dtype": "int64", "shape": [1], "names": None}
+                for k in ("frame_index", "episode_index", "index", "task_index")
+            },
+            "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+        },
+    }
+    data = {c: pa.array([list(map(float, r)) for e in episodes for r in e[c]], pa.list_(pa.float32())) for c in columns}
+    data.update(
+        timestamp=pa.array([t / fps for n in lengths for t in range(n)], pa.float32()),
+        frame_index=pa.array([t for n in lengths for t in range(n)], pa.int64()),
+        episode_index=pa.array([i for i, n in enumerate(lengths) for _ in range(n)], pa.int64()),
+        index=pa.array(np.arange(sum(lengths)), pa.int64()),
+        task_index=pa.array(np.zeros(sum(lengths), np.int64), pa.int64()),
+    )
+    (root / "data/chunk-000").mkdir(parents=True)
+    pq.write_table(pa.table(data), root / V3_DATA_PATH.format(chunk_index=0, file_index=0))
+    video = root / V3_VIDEO_PATH.format(video_key=video_key, chunk_index=0, file_index=0)
+    video.parent.mkdir(parents=True)
+    with av.open(str(video), "w") as container:
+        stream = container.add_stream(CODECS[codec], rate=fps)
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        for e in episodes:
+            for f in e["frames"]:
+                container.mux(stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")))
+        container.mux(stream.encode())
+    table = {
+        "episode_index": list(range(len(episodes))),
+        "length": lengths,
+        "tasks": [[task]] * len(episodes),
+        "data/chunk_index": [0] * len(episodes),
+        "data/file_index": [0] * len(episodes),
+        "dataset_from_index": starts.tolist(),
+        "dataset_to_index": (starts + np.array(lengths)).tolist(),
+        f"videos/{video_key}/chunk_index": [0] * len(episodes),
+        f"videos/{video_key}/file_index": [0] * len(episodes),
+        f"videos/{video_key}/from_timestamp": (starts / fps).tolist(),
+        f"videos/{video_key}/to_timestamp": ((starts + np.array(lengths)) / fps).tolist(),
+    }
+    (root / EPISODES_DIR / "chunk-000").mkdir(parents=True)
+    pq.write_table(pa.table(table), root / EPISODES_DIR / "chunk-000" / "file-000.parquet")
+    pq.write_table(pa.table({"task_index": [0], "task": [task]}), root / "meta/tasks.parquet")
+    stats = {c: _stats(np.concatenate([e[c] for e in episodes])) for c in columns}
+    (root / "meta/stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    (root / INFO_PATH).write_text(json.dumps(info, indent=4) + "\n")
+    return info
+
+
+def _stats(values: np.ndarray) -> dict:
+    return {
+        k: np.round(f(values, 0), 6).tolist()
+        for k, f in (("min", np.min), ("max", np.max), ("mean", np.mean), ("std", np.std))
+    }

@@ -18,9 +18,9 @@ from pathlib import Path
 import av
 import numpy as np
 
-from clasp_cli.data.clips import Episode, Source, letterbox
+from clasp_cli.data.clips import Episode, Source
 from clasp_cli.errors import ClaspError, checked_numbers
-from clasp_cli.media import IMAGE_SUFFIXES, VIDEO_SUFFIXES, read_frames
+from clasp_cli.media import IMAGE_SUFFIXES, VIDEO_SUFFIXES, letterbox, read_frames
 
 LABELS_FILE = "labels.json"
 LABELS_FORMAT = "clasp-video-labels"

@@ -1,0 +1,89 @@
+"""PushT, a world clasp did not draw: gen-data writes it as a LeRobot v3.0 dataset that the reader
+of video clasp did not make reads back; the whole chain runs on it."""
+
+import importlib.metadata
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from conftest import run_cli as run
+
+pytest.importorskip("gym_pusht", reason="PushT needs the .[pusht] extra (installed by .ci/run)")
+
+from clasp_cli.data.dataset import open_dataset  # noqa: E402
+from clasp_cli.sim.pusht import STEP_PX, block_moves  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def pusht(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("pusht") / "d"
+    res = run("gen-data", "--dataset", "pusht", "--out", out, "--train", 4, "--test", 1, "--seq-len", 41,
+              "--workers", 1, "--preview", 1, "--codec", "h264")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_cv2_is_one_version_beside_gym_pusht() -> None:
+    import cv2
+
+    versions = {importlib.metadata.version(d) for d in ("opencv-python", "opencv-python-headless")}
+    assert len(versions) == 1 and cv2.__version__ == versions.pop().rsplit(".", 1)[0]
+    assert cv2.imencode(".png", np.zeros((4, 4, 3), np.uint8))[0]
+
+
+def test_the_lerobot_v3_layout_and_pushts_schema(pusht: Path) -> None:
+    info = json.loads((pusht / "meta/info.json").read_text())
+    assert (
+        info["codebase_version"] == "v3.0" and info["fps"] == 10 and info["splits"] == {"train": "0:4", "test": "4:5"}
+    )
+    f = info["features"]
+    assert f["observation.image"]["dtype"] == "video" and f["observation.image"]["shape"] == [96, 96, 3]
+    assert (
+        f["observation.state"]["shape"] == [2]
+        and f["action"]["shape"] == [2]
+        and f["observation.block_pose"]["shape"] == [3]
+    )
+    for rel in ("meta/episodes/chunk-000/file-000.parquet", "data/chunk-000/file-000.parquet", "meta/tasks.parquet",
+                "meta/stats.json", "videos/observation.image/chunk-000/file-000.mp4", "preview/episode_000.mp4"):  # fmt: skip
+        assert (pusht / rel).is_file(), rel
+    table = pq.read_table(pusht / "data/chunk-000/file-000.parquet")
+    assert table.num_rows == 5 * 41 and set(table.column("episode_index").to_pylist()) == set(range(5))
+    state = np.array(table.column("observation.state").to_pylist())
+    steps = np.linalg.norm(np.diff(state, axis=0), axis=1)[np.diff(table.column("episode_index").to_numpy()) == 0]
+    assert steps.max() <= STEP_PX  # the exploration's bound
+    pose = np.array(table.column("observation.block_pose").to_pylist())
+    made = json.loads((pusht / "synthetic.json").read_text())
+    assert 0 < made["t_moves_fraction"] <= 1 and made["step_bound_px"]["env_512"] == STEP_PX
+    assert block_moves(pose[:41]).shape == (40,)
+
+
+def test_it_is_deterministic_per_seed(pusht: Path, tmp_path: Path) -> None:
+    again = tmp_path / "again"
+    run("gen-data", "--dataset", "pusht", "--out", again, "--train", 4, "--test", 1, "--seq-len", 41, "--workers", 2,
+        "--codec", "h264")  # fmt: skip
+    a, b = (pq.read_table(d / "data/chunk-000/file-000.parquet") for d in (pusht, again))
+    assert a.equals(b)  # two workers or one: the same episodes
+
+
+def test_the_reader_reads_it_and_the_chain_runs(pusht: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CLASP_HOME", str(tmp_path / "home"))
+    ds = open_dataset(pusht, "lerobot", 64, show_progress=False)
+    d = ds.describe()
+    assert d["labels"] == "delta:observation.state" and d["counts"] == {"train": 8, "test": 2}  # 2 clips an episode
+    run_dir = tmp_path / "run"
+    res = run("train", "--dataset", "lerobot", "--data", pusht, "--out", run_dir, "--steps", 1, "--batch-size", 2)
+    assert res.exit_code == 0, res.output
+    res = run("fit-map", "--checkpoint", run_dir / "last", "--data", pusht, "--map-steps", 10, "--heldout", 2)
+    assert res.exit_code == 0, res.output
+    fit = json.loads(res.stdout)
+    assert fit["labeled"] == 8 and len(fit["action_range"][0]) == 2  # 2-D agent moves
+    preview = pusht / "preview" / "episode_000.mp4"  # 96×96: letterboxed to the model's 64
+    res = run("transplant", preview, preview, "--checkpoint", run_dir / "last", "--out", tmp_path / "t.mp4")
+    assert res.exit_code == 0 and "resized from 96x96 to 64x64" in res.stderr, res.output
+    mid = (np.array(fit["action_range"][0]) + np.array(fit["action_range"][1])) / 2  # an agent move, px
+    moves = ",".join(f"{v:.4f}" for v in np.concatenate([mid, mid]))
+    res = run("predict", preview, "--actions", moves, "--checkpoint", run_dir / "last", "--out", tmp_path / "p.mp4")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["frames"] == 3 and "start resized from 96x96" in res.stderr
