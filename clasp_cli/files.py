@@ -10,11 +10,14 @@ moment between them in which only the old folder, under its aside name, exists.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from clasp_cli.errors import ClaspError
 
 
 @contextmanager
@@ -97,3 +100,14 @@ def clasp_home() -> Path:
     if os.environ.get("CLASP_HOME"):
         return Path(os.environ["CLASP_HOME"])
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clasp"
+
+
+def read_json(path: Path, what: str) -> object:
+    """A JSON file's contents, or one ClaspError naming `what` the file was to be."""
+    path = Path(path)
+    if not path.is_file():
+        raise ClaspError(f"{what} not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ClaspError(f"{what} {path} is not valid JSON ({e})") from None

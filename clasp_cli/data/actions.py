@@ -4,12 +4,12 @@ CCW; BAIR: (dx, dy) end-effector moves)."""
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.files import read_json
 
 
 def _numbers(values: list, source: str) -> np.ndarray:
@@ -51,10 +51,7 @@ def _parse(spec: str) -> np.ndarray:
         if not path.is_file():
             raise ClaspError(f"actions file not found: {path}")
         if path.suffix.lower() == ".json":
-            try:
-                doc = json.loads(path.read_text())
-            except (json.JSONDecodeError, UnicodeDecodeError) as e:
-                raise ClaspError(f"actions file {path} is not valid JSON ({e})") from None
+            doc = read_json(path, "actions file")
             if isinstance(doc, dict):
                 doc = doc.get("actions")
             if not isinstance(doc, list):

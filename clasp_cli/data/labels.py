@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.files import read_json
 
 FORMAT = "clasp-labels"
 
@@ -34,12 +35,7 @@ def write_labels(path: Path, items: dict[str, dict], image_size: int, **extra: s
 def read_label(labels_path: Path, target: Path) -> dict:
     """The entry of `labels_path` that describes `target`; a single-entry file matches anything."""
     labels_path = Path(labels_path)
-    try:
-        doc = json.loads(labels_path.read_text())
-    except FileNotFoundError:
-        raise ClaspError(f"truth file not found: {labels_path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ClaspError(f"truth file {labels_path} is not valid JSON ({e})") from None
+    doc = read_json(labels_path, "truth file")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("items"), dict):
         raise ClaspError(f"truth file {labels_path} is not a clasp labels file")
     items = doc["items"]

@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 
 from clasp_cli.data.clips import Episode, Source
 from clasp_cli.errors import ClaspError, checked_numbers
+from clasp_cli.files import read_json
 from clasp_cli.media import letterbox
 
 INFO_PATH = "meta/info.json"
@@ -42,10 +43,7 @@ def read_info(root: Path) -> dict:
     path = root / INFO_PATH
     if not path.is_file():
         raise ClaspError(f"{root} is not a LeRobot dataset (no {INFO_PATH})")
-    try:
-        info = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ClaspError(f"{path} is not valid JSON ({e})") from None
+    info = read_json(path, "LeRobot info")
     version = info.get("codebase_version") if isinstance(info, dict) else None
     if version not in VERSIONS:
         raise ClaspError(f"{path}: codebase_version {version!r} is not one clasp reads ({', '.join(VERSIONS)})")

@@ -11,7 +11,6 @@ same way), for any of the files; the others count as unlabeled.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from clasp_cli.data.clips import Episode, Source
 from clasp_cli.errors import ClaspError, checked_numbers
+from clasp_cli.files import read_json
 from clasp_cli.media import IMAGE_SUFFIXES, VIDEO_SUFFIXES, letterbox, read_frames
 
 LABELS_FILE = "labels.json"
@@ -58,10 +58,7 @@ def _labels(root: Path, files: list[Path], lengths: list[int]) -> list[np.ndarra
     path = root / LABELS_FILE
     if not path.is_file():
         return [None] * len(files)
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ClaspError(f"{path} is not valid JSON ({e})") from None
+    doc = read_json(path, "video labels")
     if not isinstance(doc, dict) or doc.get("format") != LABELS_FORMAT or not isinstance(doc.get("episodes"), dict):
         raise ClaspError(f'{path} is not a clasp video labels file ({{"format": "{LABELS_FORMAT}", "episodes": ...}})')
     names = {f.name for f in files}

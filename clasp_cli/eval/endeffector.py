@@ -17,13 +17,13 @@ change of position since the start, against the true one. Unannotated (null) fra
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from clasp_cli.errors import ClaspError, checked_numbers
 from clasp_cli.eval.angle import per_step_mean
+from clasp_cli.files import read_json
 
 
 def _positions(value: object, where: str) -> np.ndarray:
@@ -42,12 +42,7 @@ def _positions(value: object, where: str) -> np.ndarray:
 def read_annotations(path: Path) -> dict[str, dict[str, np.ndarray]]:
     """{sequence: {row: (T, 2) positions, NaN where not annotated}}; a clear error on a bad file."""
     path = Path(path)
-    if not path.is_file():
-        raise ClaspError(f"annotations file not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ClaspError(f"annotations {path} are not valid JSON ({e})") from None
+    doc = read_json(path, "annotations file")
     seqs = doc.get("sequences") if isinstance(doc, dict) else None
     if not isinstance(seqs, dict) or not seqs:
         raise ClaspError(f'annotations {path} need a non-empty "sequences" object (see README, BAIR)')

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.interface import WorldModel
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -36,7 +37,7 @@ class Conditioning(NamedTuple):
     latents: torch.Tensor
 
 
-class CLASP(nn.Module):
+class CLASP(WorldModel):
     """Stochastic video prediction whose latent is trained to be minimal and composable."""
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -173,12 +174,6 @@ class CLASP(nn.Module):
             logs.update(rec_comp=rec_comp.item(), kl_nu=kl_nu.item())
         logs["loss"] = loss.item()
         return loss, logs
-
-    def forward(
-        self, frames: torch.Tensor, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames, actions=actions)
 
     # --- inference ----------------------------------------------------------------------------
 

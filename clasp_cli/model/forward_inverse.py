@@ -13,10 +13,11 @@ import torch
 from torch import nn
 
 from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.interface import WorldModel
 from clasp_cli.model.networks import Encoder, mlp
 
 
-class ForwardInverse(nn.Module):
+class ForwardInverse(WorldModel):
     """Agrawal et al.'s joint forward and inverse model over the video model's encoder."""
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -58,12 +59,6 @@ class ForwardInverse(nn.Module):
             "loss": loss.item(),
         }
         return loss, logs
-
-    def forward(
-        self, frames: torch.Tensor, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The training loss (forward is the loss, so DistributedDataParallel wraps it)."""
-        return self.loss(frames, actions=actions)
 
     # --- planning: the interface the CEM planner drives (as CLASP's) ------------------------------
 

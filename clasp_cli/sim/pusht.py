@@ -17,7 +17,7 @@ from clasp_cli.errors import ClaspError
 ENV_ID = "gym_pusht/PushT-v0"
 WORLD_PX = 512.0  # the env's units: positions in [0, 512]
 # The largest commanded move per frame: 48 of the env's px, 9 px of a 96-px frame. The agent's PD
-# control lags behind it: it moves 9 env px a frame on average (p90 17), 1.7 px of a 96-px frame.
+# control lags behind it: it moves 10.3 env px a frame on average, 19.5 at most (docs/data.md).
 STEP_PX = 48.0
 PUSH_PROBABILITY = 0.7  # of a new phase aiming at the block rather than wandering
 PHASE_STEPS = (5, 15)  # how long a phase lasts, in frames

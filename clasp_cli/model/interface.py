@@ -1,0 +1,34 @@
+"""The interface both model families implement — CLASP (with its baseline and the supervised model)
+and Agrawal et al.'s forward/inverse model — so that training and planning need not ask which."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class WorldModel(nn.Module):
+    """`loss` trains it (forward is the loss, so DistributedDataParallel wraps it); `observe` and
+    `imagine` are what the CEM planner drives (plan/cem.py)."""
+
+    def loss(
+        self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training objective on frames (B, T, 3, S, S) (and actions (B, T-1) for the labeled
+        models): the loss and its parts as floats."""
+        raise NotImplementedError
+
+    def observe(self, frames: torch.Tensor, cond_latents: torch.Tensor | None = None) -> object:
+        """The state every rollout of a plan starts from, encoded once from the observed frames."""
+        raise NotImplementedError
+
+    def imagine(self, state: object, drive: torch.Tensor, features: nn.Module) -> tuple[torch.Tensor, object]:
+        """M rollouts from one state: the cost features of each last step (M, D), and a function that
+        decodes rollout i's frames (None where the model predicts no frames)."""
+        raise NotImplementedError
+
+    def forward(
+        self, frames: torch.Tensor, actions: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training loss."""
+        return self.loss(frames, actions=actions)
