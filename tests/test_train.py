@@ -4,12 +4,13 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import TINY
+from conftest import TINY, run_cli
 from safetensors.torch import load_file
 
 from clasp_cli.errors import ClaspError
@@ -251,24 +252,29 @@ def _wait_for_steps(out: Path, n: int, proc: subprocess.Popen) -> None:
     raise AssertionError(f"training did not reach step {n}: {proc.communicate()[1][-2000:]}")
 
 
-def _interrupt(script: Path, data: Path, out: Path, sig: signal.Signals) -> int:
-    """Train in a subprocess with no scheduled checkpoint after step 0, signal it after step 3:
-    the step it says it saved."""
-    proc = _start(script, data, out, 100_000, False, 1000)
-    _wait_for_steps(out, 3, proc)
-    proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + sig, stderr[-2000:]
-    stopped = int(stdout.strip())
-    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == stopped >= 3
-    return stopped
+def _interrupt(data: Path, out: Path, sig: signal.Signals) -> int:
+    """Train here, in the main thread, with no scheduled checkpoint after step 0, and send this
+    process `sig` once step 3 is logged: the step training says it saved."""
+    from clasp_cli.errors import Interrupted
+
+    def watch() -> None:
+        log = out / "metrics.jsonl"
+        while not (log.is_file() and len(log.read_text().splitlines()) >= 3):
+            time.sleep(0.005)
+        os.kill(os.getpid(), sig)
+
+    threading.Thread(target=watch, daemon=True).start()
+    cfg = tcfg(steps=100_000, lr=1e-3, checkpoint_every=1000)
+    with pytest.raises(Interrupted) as stop:
+        train(data, out, ModelConfig(**TINY), cfg, device="cpu", show_progress=False)
+    assert stop.value.signum == sig
+    assert json.loads((out / "last" / "trainer.json").read_text())["step"] == stop.value.step >= 3
+    return stop.value.step
 
 
 def test_ctrl_c_saves_the_step_reached_and_resume_is_exact(tiny_plain: Path, tmp_path: Path, one_thread: None) -> None:
-    script = tmp_path / "train.py"
-    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
     cut, straight = tmp_path / "cut", tmp_path / "straight"
-    target = _interrupt(script, tiny_plain, cut, signal.SIGINT) + 2
+    target = _interrupt(tiny_plain, cut, signal.SIGINT) + 2
     cfg = tcfg(steps=target, lr=1e-3, checkpoint_every=1000)
     train(None, cut, ModelConfig(), cfg, device="cpu", resume=True, show_progress=False, steps_override=target)
     train(tiny_plain, straight, ModelConfig(**TINY), cfg, device="cpu", show_progress=False)
@@ -277,12 +283,27 @@ def test_ctrl_c_saves_the_step_reached_and_resume_is_exact(tiny_plain: Path, tmp
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
     steps = [json.loads(x)["step"] for x in (cut / "metrics.jsonl").read_text().splitlines()]
     assert steps == list(range(1, target + 1))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is given back
 
 
 def test_sigterm_saves_the_step_reached(tiny_plain: Path, tmp_path: Path) -> None:
-    script = tmp_path / "train.py"
-    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
-    _interrupt(script, tiny_plain, tmp_path / "term", signal.SIGTERM)
+    _interrupt(tiny_plain, tmp_path / "term", signal.SIGTERM)
+
+
+def test_the_command_line_says_where_it_saved_and_how_to_continue(tiny_plain: Path, tmp_path: Path) -> None:
+    from clasp_cli.errors import Interrupted
+
+    def stopped(*args: object, **kwargs: object) -> dict:
+        raise Interrupted(signal.SIGINT, 7, tmp_path / "run" / "last")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("clasp_cli.train.train", stopped)
+        res = run_cli("train", "--data", tiny_plain, "--out", tmp_path / "run")
+    assert res.exit_code == 130
+    assert (
+        f"step 7 saved to {tmp_path / 'run' / 'last'}; continue with `clasp train --out {tmp_path / 'run'} --resume`"
+        in res.stderr
+    )
 
 
 def test_kill_9_at_any_moment_leaves_a_checkpoint_resume_reads(tiny_plain: Path, tmp_path: Path) -> None:
