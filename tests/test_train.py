@@ -129,7 +129,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) -> None:
+def test_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) -> None:
+    """Two ranks started as torchrun starts them (RANK, WORLD_SIZE and the rendezvous in the
+    environment; the launcher itself adds only a third torch import)."""
     script = tmp_path / "ddp.py"
     script.write_text(
         "import sys\n"
@@ -142,29 +144,29 @@ def test_torchrun_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_pat
         " resume=sys.argv[4] == '1', show_progress=False, steps_override=int(sys.argv[3]))\n"
     )
     out = tmp_path / "ddp"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     for steps, resume in [("2", "0"), ("3", "1")]:
-        res = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "torch.distributed.run",
-                "--nproc-per-node",
-                "2",
-                "--master-port",
-                str(_free_port()),
-                str(script),
-                str(tiny_plain),
-                str(out),
-                steps,
-                resume,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            env=env,
-        )
-        assert res.returncode == 0, res.stderr[-2000:]
+        port = str(_free_port())
+        ranks = [
+            subprocess.Popen(
+                [sys.executable, str(script), str(tiny_plain), str(out), steps, resume],
+                env={
+                    **os.environ,
+                    "OMP_NUM_THREADS": "1",
+                    "RANK": str(r),
+                    "LOCAL_RANK": str(r),
+                    "WORLD_SIZE": "2",
+                    "MASTER_ADDR": "127.0.0.1",
+                    "MASTER_PORT": port,
+                },  # fmt: skip
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for r in range(2)
+        ]
+        for proc in ranks:
+            _, err = proc.communicate(timeout=300)
+            assert proc.returncode == 0, err[-2000:]
     trainer = json.loads((out / "last" / "trainer.json").read_text())
     assert trainer["world"] == 2 and len(trainer["ranks"]) == 2
     assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG
