@@ -1,8 +1,8 @@
 """Episodes of any length from video clasp did not make, decoded once into a cache of clips.
 
-A source (a LeRobot dataset, a folder of videos) lists its episodes; each is decoded once,
-letterboxed to the model's square size (the aspect kept, black bars), and stored in one
-memory-mapped array of frames with its per-frame labels and state. Training then reads fixed-length
+A source (a LeRobot dataset, a folder of videos) lists its episodes with their labels and state;
+each episode's video is decoded once, letterboxed to the model's square size (the aspect kept,
+black bars), into one memory-mapped array of frames. Training then reads fixed-length
 clips from it as it reads the reacher's sequences: an episode is cut into non-overlapping clips of
 CLIP_LEN frames (a clip never crosses an episode boundary; an episode's last frames that do not
 fill a clip are left out, an episode shorter than a clip is skipped and counted). Episodes are split
@@ -132,7 +132,9 @@ def build_cache(source: Source, folder: Path, size: int, show_progress: bool = T
         manifest = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
-            "source": {"kind": source.kind, "root": str(source.root.resolve()), **source.describe},
+            # what shaped the frames (the labels are read anew at every open)
+            "source": {"kind": source.kind, "root": str(source.root.resolve()),
+                       **{k: v for k, v in source.describe.items() if k != "labels"}},  # fmt: skip
             "image_size": size,
             "clip_len": CLIP_LEN,
             "episodes": {
