@@ -133,8 +133,11 @@ def build_cache(source: Source, folder: Path, size: int, show_progress: bool = T
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             # what shaped the frames (the labels are read anew at every open)
-            "source": {"kind": source.kind, "root": str(source.root.resolve()),
-                       **{k: v for k, v in source.describe.items() if k != "labels"}},  # fmt: skip
+            "source": {
+                "kind": source.kind,
+                "root": str(source.root.resolve()),
+                **{k: v for k, v in source.describe.items() if k != "labels"},
+            },  # fmt: skip
             "image_size": size,
             "clip_len": CLIP_LEN,
             "episodes": {
