@@ -281,8 +281,8 @@ def train_cmd(
         Optional[Path],
         typer.Option(
             metavar="DIR",
-            help="Dataset folder (gen-data), or BAIR's TFRecord folder. Default: the reacher dataset in "
-            "$CLASP_HOME (~/.cache/clasp), rendered on first use; with --resume, the run's own.",
+            help="The data (what it holds: --dataset). Default: the reacher dataset in $CLASP_HOME "
+            "(~/.cache/clasp), rendered on first use; with --resume, the run's own.",
         ),
     ] = None,
     out: Annotated[
