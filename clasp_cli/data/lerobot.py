@@ -183,42 +183,63 @@ def _labels(table: pa.Table, spec: str, path: Path) -> np.ndarray:
     return values
 
 
+def _match(path: Path, ep: Episode, wanted: np.ndarray, times: list[float], frames: list, tol: float) -> np.ndarray:
+    """The frames nearest to an episode's timestamps, each within `tol` seconds."""
+    if not times:
+        raise ClaspError(f"{path}: episode {ep.index} has no frame at {wanted[0]:.3f} s (truncated?)")
+    t = np.asarray(times)
+    after = np.clip(np.searchsorted(t, wanted), 0, len(t) - 1)
+    before = np.clip(after - 1, 0, len(t) - 1)
+    nearest = np.where(np.abs(t[before] - wanted) <= np.abs(t[after] - wanted), before, after)
+    miss = np.abs(t[nearest] - wanted) > tol
+    if miss.any():
+        k = int(np.argmax(miss))
+        raise ClaspError(f"{path}: episode {ep.index} has no frame at {wanted[k]:.3f} s (truncated?)")
+    return np.stack([frames[i] for i in nearest])
+
+
 def _decode_video(
     path: Path, size: int, episodes: list[Episode], spans: dict[int, tuple[float, np.ndarray]], fps: float
 ) -> Iterator[tuple[Episode, np.ndarray]]:
-    """Decode one MP4 once and hand each of its episodes its frames, found by timestamp."""
+    """Decode one MP4 once, in time order, and hand each of its episodes its frames (found by
+    timestamp) as soon as the video has passed its span: a file holds at most the frames of the
+    episodes under way, never the whole video."""
     names = ", ".join(str(e.index) for e in episodes)
     if not path.is_file():
         raise ClaspError(f"missing video {path} (episodes {names})")
-    frames, times = [], []
+    tol = 0.5 / fps
+    wanted = {e.index: spans[e.index][0] + spans[e.index][1] for e in episodes}
+    pending = sorted(episodes, key=lambda e: wanted[e.index][0])
+    active: dict[int, tuple[Episode, list[float], list]] = {}
+    decoded = 0
     try:
         with av.open(str(path)) as container:
             if not container.streams.video:
                 raise ClaspError(f"{path} holds no video stream (episodes {names})")
             for f in container.decode(video=0):
-                times.append(float(f.time) if f.time is not None else len(times) / fps)
-                frames.append(letterbox(f.to_ndarray(format="rgb24"), size))
+                t = float(f.time) if f.time is not None else decoded / fps
+                decoded += 1
+                while pending and wanted[pending[0].index][0] - tol <= t:
+                    ep = pending.pop(0)
+                    active[ep.index] = (ep, [], [])
+                frame = None
+                for i, (ep, times, frames) in list(active.items()):
+                    if t > wanted[i][-1] + tol:  # past the episode's span: it is complete
+                        del active[i]
+                        yield ep, _match(path, ep, wanted[i], times, frames, tol)
+                        continue
+                    frame = letterbox(f.to_ndarray(format="rgb24"), size) if frame is None else frame
+                    times.append(t)
+                    frames.append(frame)
     except (av.FFmpegError, ValueError, OSError) as e:
         reason = getattr(e, "strerror", None) or str(e).splitlines()[0]
         raise ClaspError(f"{path} cannot be decoded (episodes {names}): {reason}") from None
-    t = np.asarray(times)
-    if len(t) == 0:
+    if decoded == 0:
         raise ClaspError(f"{path} decodes to no frames (episodes {names})")
-    tol = 0.5 / fps
-    for ep in episodes:
-        start, stamps = spans[ep.index]
-        wanted = start + stamps
-        after = np.clip(np.searchsorted(t, wanted), 0, len(t) - 1)
-        before = np.clip(after - 1, 0, len(t) - 1)
-        nearest = np.where(np.abs(t[before] - wanted) <= np.abs(t[after] - wanted), before, after)
-        miss = np.abs(t[nearest] - wanted) > tol
-        if miss.any():
-            k = int(np.argmax(miss))
-            raise ClaspError(
-                f"{path}: episode {ep.index} has no frame at {wanted[k]:.3f} s (the video ends at "
-                f"{t[-1]:.3f} s: truncated?)"
-            )
-        yield ep, np.stack([frames[i] for i in nearest])
+    for ep, times, frames in active.values():
+        yield ep, _match(path, ep, wanted[ep.index], times, frames, tol)
+    for ep in pending:
+        raise ClaspError(f"{path}: episode {ep.index} has no frame at {wanted[ep.index][0]:.3f} s (truncated?)")
 
 
 def lerobot_source(root: Path, camera: str | None = None, labels: str | None = None) -> Source:
