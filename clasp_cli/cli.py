@@ -213,7 +213,7 @@ def gen_data(
         typer.Option(
             metavar="reacher|pusht|bair",
             help="reacher (pybullet); pusht (gym-pusht's PushT, written as a LeRobot v3.0 dataset; "
-            "pip install 'clasp[pusht]'); bair: small synthetic files in BAIR's format.",
+            "pip install '.[pusht]'); bair: small synthetic files in BAIR's format.",
         ),
     ] = "reacher",
     variant: Annotated[str, typer.Option(metavar="plain|backgrounds|agents", help="The reacher's variant.")] = "plain",

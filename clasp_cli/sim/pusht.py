@@ -29,7 +29,7 @@ def make_env(size: int) -> object:
         import gym_pusht  # noqa: F401  (registers the env)
         import gymnasium as gym
     except ImportError:
-        raise ClaspError("PushT needs gym-pusht: pip install 'clasp[pusht]'") from None
+        raise ClaspError("PushT needs gym-pusht: pip install '.[pusht]' in clasp's folder") from None
     return gym.make(ENV_ID, obs_type="pixels_agent_pos", render_mode="rgb_array", observation_width=size,
                     observation_height=size)  # fmt: skip
 
