@@ -189,3 +189,10 @@ def test_a_folder_of_videos_of_any_size_with_labels_for_some(tmp_path: Path) -> 
     (folder / "labels.json").write_text(json.dumps({"format": "clasp-video-labels", "episodes": {"ep0.mp4": [["x"]]}}))
     with pytest.raises(ClaspError, match="must be numbers"):
         open_dataset(folder, "videos", 64, show_progress=False)
+
+
+def test_pusht_without_gym_pusht_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(__import__("sys").modules, "gym_pusht", None)  # as if not installed
+    res = run("gen-data", "--dataset", "pusht", "--out", tmp_path / "p")
+    one_line_error(res, "PushT needs gym-pusht: pip install '.[pusht]'")
+    assert not (tmp_path / "p").exists()
