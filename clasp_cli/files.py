@@ -66,6 +66,8 @@ def atomic_folder(path: Path) -> Iterator[Path]:
         yield tmp
         if path.exists():
             old = path.with_name(f".{path.name}.old{os.getpid()}")
+            if old.exists():  # left by an earlier process of the same id
+                shutil.rmtree(old)
             os.replace(path, old)
             os.replace(tmp, path)  # a kill between these two renames is undone by recover_folder
             shutil.rmtree(old)
