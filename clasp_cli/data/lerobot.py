@@ -337,7 +337,7 @@ def write_v3(
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
     info = {
         "codebase_version": "v3.0",
-        "robot_type": task,
+        "robot_type": None,
         "total_episodes": len(episodes),
         "total_frames": int(sum(lengths)),
         "total_tasks": 1,

@@ -24,6 +24,7 @@ from clasp_cli.sim.pusht import STEP_PX, WORLD_PX, block_moves, explore, make_en
 
 FPS = 10
 VIDEO_KEY = "observation.image"
+TASK = "Push the T-shaped block onto the T-shaped target."
 NAMES = {
     "observation.state": ["x", "y"],
     "action": ["x", "y"],
@@ -79,7 +80,7 @@ def generate_pusht(
     steps = np.concatenate([np.linalg.norm(np.diff(e["observation.state"], axis=0), axis=1) for e in episodes])
     with staged_out(out, overwrite) as tmp:
         splits = {"train": f"0:{n_train}", "test": f"{n_train}:{n}"}
-        write_v3(tmp, episodes, FPS, VIDEO_KEY, "push the T", NAMES, codec, splits)
+        write_v3(tmp, episodes, FPS, VIDEO_KEY, TASK, NAMES, codec, splits)
         summary = {
             "format": "clasp-pusht",
             "seed": seed,
