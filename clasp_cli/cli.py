@@ -552,7 +552,10 @@ def servo_cmd(
             metavar="T", help="Control steps (default: 5 in evaluations; as many as the goal needs with --goal)."
         ),
     ] = None,
-    horizon: Annotated[int, typer.Option(metavar="K", help="Planning horizon.")] = 5,
+    horizon: Annotated[
+        Optional[int],
+        typer.Option(metavar="K", help="Planning horizon (default: the control steps, 5 in evaluations)."),
+    ] = None,
     samples: Annotated[int, typer.Option(metavar="M", help="CEM samples per iteration.")] = 10,
     elites: Annotated[int, typer.Option(metavar="M'", help="Samples the Gaussian is refit on.")] = 3,
     iterations: Annotated[int, typer.Option(metavar="N", help="CEM iterations.")] = 4,
@@ -576,7 +579,8 @@ def servo_cmd(
         raise ClaspError(f"--elites must be between 1 and --samples ({samples}), got {elites}")
     if init not in ("prior", "posterior"):
         raise ClaspError(f"--init must be prior or posterior, got {init!r}")
-    cfg = CEMConfig(control_steps or CEMConfig.steps, horizon, samples, elites, iterations, shrink, init, project, seed)
+    steps = control_steps or CEMConfig.steps
+    cfg = CEMConfig(steps, horizon or steps, samples, elites, iterations, shrink, init, project, seed)
     if episodes is not None:
         from clasp_cli.eval.servoing import evaluate_servo
 
@@ -590,7 +594,7 @@ def servo_cmd(
         raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
     ckpt = one(checkpoint)
     result = servo_files(
-        goal, start, start_angle, ckpt, out, plot, cfg, cost, device, background, control_steps is None
+        goal, start, start_angle, ckpt, out, plot, cfg, cost, device, background, control_steps is None, horizon is None
     )
     emit_json(result, json_out)
     if result["reachable"] is False:

@@ -215,3 +215,11 @@ def test_numbers_read_from_files_are_checked(tiny_plain: Path, tiny_mapped: Path
     (tmp_path / "labels.json").write_text(json.dumps(labels))
     res = run("eval-angle", tiny_plain / "preview" / first, "--truth", tmp_path / "labels.json")
     one_line_error(res, "must be finite numbers")
+
+
+def test_servo_takes_no_more_steps_than_a_near_goal_needs(tmp_path: Path) -> None:
+    """A goal 13° away: one step (a near goal planned over five small steps was overshot by 14–27°)."""
+    res = run("servo", "--goal", EXAMPLES / "goal.png", "--start-angle", 140, "--out", tmp_path / "s.mp4")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert len(doc["actions"]) == 1 and doc["cem"]["horizon"] == 1 and doc["final_distance"] < 5.0, doc

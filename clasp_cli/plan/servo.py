@@ -61,11 +61,11 @@ def episode_setup(rng: np.random.Generator, cfg: CEMConfig, action_range: tuple[
     return start, goal
 
 
-def control_steps(needed: float | None, high: float, least: int) -> int:
+def control_steps(needed: float | None, high: float) -> int:
     """Control steps for a goal `needed`° counter-clockwise away (None: unknown, so a full turn):
-    at least `least`, and enough that no step must take more than 3/4 of the largest action,
-    where the map is least sure."""
-    return max(least, math.ceil((360.0 if needed is None else needed) / (0.75 * high)))
+    enough that no step must take more than 3/4 of the largest action, where the map is least
+    sure, and no more (a near goal planned over many steps is overshot: measured in docs/model.md)."""
+    return max(1, math.ceil((360.0 if needed is None else needed) / (0.75 * high)))
 
 
 def held_out_scene(path: Path) -> tuple[Appearance, BackgroundSource | None]:
@@ -110,12 +110,14 @@ def servo_files(
     device: str,
     background: Path | None = None,
     auto_steps: bool = True,
+    auto_horizon: bool = True,
 ) -> dict:
     """Servo the simulated reacher to a goal image; write the executed video (and the plan figure).
 
     `background`: the static scene behind the arm (the goal's), for a backgrounds checkpoint.
-    `auto_steps`: as many control steps as the goal needs (control_steps) instead of cfg.steps; the
-    result says whether the goal was `reachable` in the steps taken.
+    `auto_steps`: as many control steps as the goal needs (control_steps) instead of cfg.steps;
+    `auto_horizon`: plans that reach the end of them (a goal beyond a shorter horizon looks no nearer
+    when the arm moves toward it). The result says whether the goal was `reachable` in the steps taken.
     """
     if start is not None and start_angle is not None:
         raise ClaspError("give --start or --start-angle, not both")
@@ -147,7 +149,9 @@ def servo_files(
     # The reacher turns counter-clockwise only.
     needed = None if np.isnan(goal_angle) else float(wrap_deg(goal_angle - start_angle))
     if auto_steps:
-        cfg = replace(cfg, steps=control_steps(needed, high, cfg.steps))
+        cfg = replace(cfg, steps=control_steps(needed, high))
+    if auto_horizon:
+        cfg = replace(cfg, horizon=cfg.steps)
     reachable = None if needed is None else needed <= cfg.steps * high + 1e-6
     if reachable is False:
         notes.append(
