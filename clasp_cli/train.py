@@ -172,7 +172,8 @@ def train(
     camera: str | None = None,
     labels: str | None = None,
 ) -> dict:
-    """Train (or resume) a run; returns the last logged metrics.
+    """Train (or resume) a run; returns the last logged metrics and what the data was (for video
+    clasp did not make, its clip cache).
 
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
@@ -345,7 +346,7 @@ def train(
 
     if world > 1:
         dist.barrier()
-    return {"step": step, **logs}
+    return {"step": step, **logs, "data": config["data"]}
 
 
 def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit | ClipSplit) -> dict:
