@@ -385,7 +385,10 @@ def train_cmd(
 @app.command("fit-map")
 @guarded
 def fit_map_cmd(
-    data: Annotated[Path, typer.Option(metavar="DIR", help="Dataset folder (gen-data) with action labels.")],
+    data: Annotated[
+        Path,
+        typer.Option(metavar="DIR", help="Labeled data of the kind the checkpoint was trained on (its --dataset)."),
+    ],
     labeled: Annotated[
         Optional[int], typer.Option(metavar="N", help="Fit on the first N labeled sequences (default 100, or all).")
     ] = None,
