@@ -222,9 +222,9 @@ def train(
         )
     ds = open_dataset(data, dataset, model_cfg.image_size, camera, labels, show_progress and rank == 0)
     if not resume:
-        if ds.variant == "bair" and model_cfg.labeled:
+        if not isinstance(ds, ReacherDataset) and model_cfg.labeled:
             raise ClaspError(
-                f"--model {model_cfg.kind} trains on the reacher's angle labels; on BAIR train clasp or baseline"
+                f"--model {model_cfg.kind} trains on the reacher's angle labels; on {dataset} train clasp or baseline"
             )
         model_cfg = replace(model_cfg, skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED)
     check_data(ds, model_cfg)
