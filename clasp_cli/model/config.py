@@ -90,6 +90,8 @@ class ModelConfig:
         """Every field of the type and in the range a model can be built from."""
         if self.kind not in KINDS:
             raise ValueError(f"kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if self.comp_len < 2:
+            raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, tuple):
