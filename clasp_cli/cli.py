@@ -222,7 +222,8 @@ def gen_data(
         typer.Option("--train", metavar="N", help="Training sequences (reacher 10,000; pusht 180 episodes; bair 512)."),
     ] = None,
     test: Annotated[
-        Optional[int], typer.Option("--test", metavar="N", help="Test sequences (reacher 1,000; pusht 20 episodes; bair 64).")
+        Optional[int],
+        typer.Option("--test", metavar="N", help="Test sequences (reacher 1,000; pusht 20 episodes; bair 64)."),
     ] = None,
     seq_len: Annotated[
         Optional[int], typer.Option(metavar="N", help="Frames per sequence or episode (reacher 20; pusht 100).")
