@@ -62,23 +62,23 @@ def generate_pusht(
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     tasks = [(seed, i, length, size) for i in range(n)]
     episodes: list[dict | None] = [None] * n
-    t0 = time.perf_counter()
-    with progress_bar("pusht", n * length, unit="frames", enabled=show_progress) as bar:
-        if workers == 1:
-            for i, ep in map(_episode, tasks):
-                episodes[i] = ep
-                bar.advance(length)
-        else:
-            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-            with ctx.Pool(workers) as pool:
-                for i, ep in pool.imap_unordered(_episode, tasks):
+    with staged_out(out, overwrite) as tmp:  # a refused --out is said before anything is rendered
+        t0 = time.perf_counter()
+        with progress_bar("pusht", n * length, unit="frames", enabled=show_progress) as bar:
+            if workers == 1:
+                for i, ep in map(_episode, tasks):
                     episodes[i] = ep
                     bar.advance(length)
-        _ENV.clear()
-    seconds = time.perf_counter() - t0
-    moving = np.concatenate([block_moves(e["observation.block_pose"]) for e in episodes])
-    steps = np.concatenate([np.linalg.norm(np.diff(e["observation.state"], axis=0), axis=1) for e in episodes])
-    with staged_out(out, overwrite) as tmp:
+            else:
+                ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+                with ctx.Pool(workers) as pool:
+                    for i, ep in pool.imap_unordered(_episode, tasks):
+                        episodes[i] = ep
+                        bar.advance(length)
+            _ENV.clear()
+        seconds = time.perf_counter() - t0
+        moving = np.concatenate([block_moves(e["observation.block_pose"]) for e in episodes])
+        steps = np.concatenate([np.linalg.norm(np.diff(e["observation.state"], axis=0), axis=1) for e in episodes])
         splits = {"train": f"0:{n_train}", "test": f"{n_train}:{n}"}
         write_v3(tmp, episodes, FPS, VIDEO_KEY, TASK, NAMES, codec, splits)
         summary = {
