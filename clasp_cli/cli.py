@@ -358,7 +358,7 @@ def train_cmd(
     try:
         mcfg, tcfg = build_config(
             preset, model, objective, steps=steps, batch_size=batch_size, lr=lr, lr_drop_step=lr_drop_step,
-            beta_z=beta_z, beta_nu=beta_nu, skips=skips, eval_every=eval_every, labeled=labeled, seed=seed,
+            beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             threads=threads,
         )  # fmt: skip
     except ValueError as e:

@@ -10,12 +10,11 @@ import numpy as np
 from clasp_cli.data.actions import check_range, check_vector_range, parse_actions
 from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles
+from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles, nothing_seen
 from clasp_cli.eval.tables import rounded
 from clasp_cli.media import fit_size, read_frames, write_video
 from clasp_cli.model.inference import predict
 from clasp_cli.model.store import load_predictor
-from clasp_cli.transplant import nothing_seen
 
 
 @threads(1)  # small work: one thread (clasp_cli.device.threads)
@@ -47,7 +46,7 @@ def predict_files(
         truth_frames = read_frames(truth)
         if truth_frames.shape[1:3] != (size, size) or len(truth_frames) < len(u) + 1:
             raise ClaspError(
-                f"--side-by-side {truth} must hold at least {len(u) + 1} {size}x{size} frames "
+                f"--truth {truth} must hold at least {len(u) + 1} {size}x{size} frames "
                 f"(the start frame, then one per action); it has {len(truth_frames)} of "
                 f"{truth_frames.shape[2]}x{truth_frames.shape[1]}"
             )

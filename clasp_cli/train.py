@@ -179,8 +179,8 @@ def train(
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `skips` None: decoder skips for textured scenes (the backgrounds
     variant, BAIR, video clasp did not make), the paper's choice; a uniform background needs none.
-    `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM end the step under way, save it and raise
-    Interrupted; `--resume` continues from it exactly.
+    `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM
+    end the step under way, save it and raise Interrupted; `--resume` continues from it exactly.
     """
     rank, world = _dist_info()
     if world > 1 and not dist.is_initialized():
@@ -353,12 +353,12 @@ def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit | ClipSplit)
     """The numbers logged during training: what z carries and transplant error (without an angle
     detector, what z carries only); for the supervised model its prediction error, for the
     forward/inverse model its inverse error. A small test split is measured once, not resampled."""
-    pairs = min(1000, len(test) * (test.frames.shape[1] - 1))
     if model.cfg.forward_inverse:
         return {"inverse_mean_err": inverse_error(model, test, n=100)}
     if model.cfg.supervised:
         pred = prediction_error(model, None, test, n=100)
         return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
+    pairs = min(1000, len(test) * (test.frames.shape[1] - 1))
     if not isinstance(test, Split):
         return {"latent": latent_report(model, test, n=pairs)[0]}
     tr = transplant_eval(model, test, n=min(100, len(test)))

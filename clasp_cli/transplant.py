@@ -9,16 +9,11 @@ import numpy as np
 
 from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles
+from clasp_cli.eval.angle import angle_diff, checkpoint_detector, detect_angles, nothing_seen
 from clasp_cli.eval.tables import rounded
 from clasp_cli.media import fit_size, read_frames, write_video
 from clasp_cli.model.inference import transplant
 from clasp_cli.model.store import load
-
-
-def nothing_seen(path: Path, what: str) -> str:
-    """The note for an input in which the detector finds no agent: the model will invent one."""
-    return f"no arm detected in the {what} {path}: the model draws what it expects, not what is there"
 
 
 @threads(1)  # small work: one thread (clasp_cli.device.threads)

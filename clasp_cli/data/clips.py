@@ -25,7 +25,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -203,6 +203,15 @@ class ClipSplit:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def select(self, keep: np.ndarray) -> ClipSplit:
+        """The clips where `keep` (N,) is true."""
+        return replace(
+            self,
+            frames=ClipArray(self.frames.flat, self.frames.first[keep], self.frames.length),
+            actions=ClipArray(self.actions.flat, self.actions.first[keep], self.actions.length),
+            state=ClipArray(self.state.flat, self.state.first[keep], self.state.length),
+        )
 
 
 class ClipDataset:

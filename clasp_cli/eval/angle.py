@@ -184,3 +184,8 @@ def error_report(pred: np.ndarray, truth: np.ndarray) -> dict:
 def checkpoint_detector(path: Path) -> str | None:
     """The detector for what a checkpoint was trained on; None for BAIR (no angle)."""
     return detector_for(read_config(path)["data"].get("variant", "plain"))
+
+
+def nothing_seen(path: Path, what: str) -> str:
+    """The note for an input in which the detector finds no agent: the model will invent one."""
+    return f"no arm detected in the {what} {path}: the model draws what it expects, not what is there"

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from clasp_cli.data.clips import ClipArray, ClipSplit
+from clasp_cli.data.clips import ClipSplit
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.device import threads
 from clasp_cli.errors import ClaspError
@@ -25,13 +25,7 @@ def labeled_only(split: object) -> object:
     """The sequences of a split whose every label is known: a clip split's unlabeled ones dropped."""
     if not isinstance(split, ClipSplit):
         return split
-    known = np.isfinite(split.actions[:]).all(axis=(1, 2))
-    return replace(
-        split,
-        frames=ClipArray(split.frames.flat, split.frames.first[known], split.frames.length),
-        actions=ClipArray(split.actions.flat, split.actions.first[known], split.actions.length),
-        state=ClipArray(split.state.flat, split.state.first[known], split.state.length),
-    )
+    return split.select(np.isfinite(split.actions[:]).all(axis=(1, 2)))
 
 
 @threads(1)  # small work: one thread (clasp_cli.device.threads)
