@@ -43,8 +43,8 @@ def action_latents(model: CLASP, maps: ActionMaps | None, u: torch.Tensor) -> to
     """The latents (B, N, z_dim) that drive the generator for actions u (B, N[, u_dim])."""
     if model.cfg.supervised:
         return model.embed_actions(u)
-    if maps is None:
-        raise ClaspError("this checkpoint has no action map: run `clasp fit-map` on it first")
+    if maps is None:  # callers load a latent model with its map (model.store.load_predictor)
+        raise ValueError("a latent model needs its action map to turn actions into latents")
     return maps.latent(u)
 
 
