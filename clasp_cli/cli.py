@@ -445,15 +445,29 @@ def transplant_cmd(
     plot: Annotated[
         Optional[Path], typer.Option(metavar="FILE", help="Evaluation: the latent PCA figure (paper Fig. 3).")
     ] = None,
+    dataset: Annotated[
+        str, typer.Option(metavar="reacher|pusht", help="Evaluation: what --data holds (pusht: gen-data pusht's).")
+    ] = "reacher",
+    strip: Annotated[
+        Optional[Path],
+        typer.Option(metavar="FILE", help="PushT evaluation: three pairs' donor and transplants (.png)."),
+    ] = None,
     device: Device = "auto",
     json_out: JsonOut = None,
 ) -> None:
     """Transplant the motion of a donor video onto a recipient image (or, with --data, measure it)."""
+    if dataset not in ("reacher", "pusht"):
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or pusht")
     if data is not None:
-        from clasp_cli.eval.transplant import evaluate_transplant
-
         if donor is not None or recipient is not None:
             raise ClaspError("--data evaluates on a dataset: give no DONOR/RECIPIENT")
+        if dataset == "pusht":
+            from clasp_cli.eval.pusht_tables import evaluate_transplant_pusht
+
+            emit_table(evaluate_transplant_pusht(data, checkpoint, sequences, plot, device, strip=strip), json_out)
+            return
+        from clasp_cli.eval.transplant import evaluate_transplant
+
         emit_json(evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors), json_out)
         return
     from clasp_cli.transplant import transplant_files
@@ -486,7 +500,9 @@ def predict_cmd(
     sequences: Annotated[int, typer.Option(metavar="N", help="Evaluation: test sequences.")] = 500,
     cond: Annotated[int, typer.Option(metavar="K", help="Evaluation: conditioning frames (1: a single image).")] = 5,
     horizon: Annotated[int, typer.Option(metavar="N", help="Evaluation: predicted frames.")] = 10,
-    dataset: Annotated[str, typer.Option(metavar="reacher|bair", help="Evaluation: what --data holds.")] = "reacher",
+    dataset: Annotated[
+        str, typer.Option(metavar="reacher|pusht|bair", help="Evaluation: what --data holds (pusht: gen-data pusht's).")
+    ] = "reacher",
     videos: Annotated[
         Optional[Path], typer.Option(metavar="DIR", help="BAIR evaluation: write truth and predictions here.")
     ] = None,
@@ -503,8 +519,13 @@ def predict_cmd(
 
         emit_table(endeffector_table(annotations), json_out)
         return
-    if dataset not in ("reacher", "bair"):
-        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or bair")
+    if dataset not in ("reacher", "pusht", "bair"):
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher, pusht or bair")
+    if dataset == "pusht" and data is not None:
+        from clasp_cli.eval.pusht_tables import evaluate_predict_pusht
+
+        emit_table(evaluate_predict_pusht(data, checkpoint, sequences, cond, horizon, device), json_out)
+        return
     if dataset == "bair":
         from clasp_cli.eval.prediction import bair_prediction_videos
 
@@ -571,12 +592,18 @@ def servo_cmd(
     cost: Annotated[
         str, typer.Option(metavar="encoder|pixels|vgg16:FILE", help="Cost features (encoder: the model's own).")
     ] = "encoder",
+    env: Annotated[
+        str,
+        typer.Option(
+            metavar="reacher|pusht", help="The world: the reacher, or PushT (agent moves; pip install '.[pusht]')."
+        ),
+    ] = "reacher",
     seed: Seed = 0,
     device: Device = "auto",
     json_out: JsonOut = None,
 ) -> None:
-    """Plan to a goal image with CEM in the learned action space and execute it in the reacher.
-    Exit code 3: the goal cannot be reached in the control steps given."""
+    """Plan to a goal image with CEM in the learned action space and execute it in the reacher (or
+    PushT). Exit code 3: the goal cannot be reached in the control steps given."""
     from clasp_cli.plan.cem import CEMConfig
 
     if not 1 <= elites <= samples:
@@ -585,6 +612,12 @@ def servo_cmd(
         raise ClaspError(f"--init must be prior or posterior, got {init!r}")
     steps = control_steps or CEMConfig.steps
     cfg = CEMConfig(steps, horizon or steps, samples, elites, iterations, shrink, init, project, seed)
+    if env not in ("reacher", "pusht"):
+        raise ClaspError(f"unknown --env {env!r}: choose reacher or pusht")
+    if env == "pusht":
+        _servo_pusht(goal, start, start_angle, background, checkpoint, out, plot, episodes, cfg, cost, device, json_out,
+                     control_steps is None, horizon is None)  # fmt: skip
+        return
     if episodes is not None:
         from clasp_cli.eval.servoing import evaluate_servo
 
@@ -603,6 +636,45 @@ def servo_cmd(
     emit_json(result, json_out)
     if result["reachable"] is False:
         raise typer.Exit(3)
+
+
+def _servo_pusht(
+    goal: Optional[Path],
+    start: Optional[Path],
+    start_angle: Optional[float],
+    background: Optional[Path],
+    checkpoint: Optional[list[str]],
+    out: Path,
+    plot: Optional[Path],
+    episodes: Optional[int],
+    cfg: object,
+    cost: str,
+    device: str,
+    json_out: Optional[Path],
+    auto_steps: bool,
+    auto_horizon: bool,
+) -> None:
+    """`clasp servo --env pusht`: the reacher's options that PushT has no use for are refused."""
+    for given, name in ((start_angle, "--start-angle"), (background, "--background")):
+        if given is not None:
+            raise ClaspError(f"{name} is the reacher's; PushT starts from --seed S or --start IMAGE")
+    if cost != "encoder":
+        raise ClaspError("--cost is the reacher's; PushT's cost is the agent's position (its colour detector)")
+    if episodes is not None:
+        from clasp_cli.eval.servoing import evaluate_servo_pusht
+
+        if goal is not None or start is not None:
+            raise ClaspError("--episodes evaluates on random episodes: give no --goal or --start")
+        if plot is not None:
+            raise ClaspError("--plot with --episodes is the reacher's label-efficiency figure")
+        emit_table(evaluate_servo_pusht(episodes, checkpoint, cfg, device), json_out)
+        return
+    from clasp_cli.plan.pusht import servo_pusht_files
+
+    if goal is None:
+        raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
+    result = servo_pusht_files(goal, start, cfg.seed, one(checkpoint), out, plot, cfg, device, auto_steps, auto_horizon)
+    emit_json(result, json_out)
 
 
 @app.command("eval-angle")

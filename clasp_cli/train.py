@@ -83,6 +83,32 @@ class BatchSampler:
         return np.asarray(frames), np.asarray(self.split.actions[seqs, start : start + self.length - 1])
 
 
+def action_units(ds: ReacherDataset | BairDataset | ClipDataset, cfg: ModelConfig, limit: int) -> tuple[dict, dict]:
+    """A labeled model's action size and scale (model fields) and range (what the data description
+    records, for planning) from its training labels: the reacher's angle, or the labels of a LeRobot
+    dataset or video folder (all of them present in the clips it trains on)."""
+    if isinstance(ds, ReacherDataset):
+        scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
+        return {"action_dim": 1, "action_scale": scale}, {}
+    if cfg.forward_inverse or not isinstance(ds, ClipDataset):
+        raise ClaspError(
+            f"--model {cfg.kind} trains on the reacher's angle labels; on this data train clasp, baseline or supervised"
+        )
+    u = np.asarray(ds.split("train").actions[: limit or None])
+    if u.shape[-1] == 0 or not np.isfinite(u).all():
+        raise ClaspError(
+            f"--model {cfg.kind} needs a label for every transition it trains on; {ds.root} has "
+            + (
+                "none (see --labels)"
+                if u.shape[-1] == 0
+                else "clips without them (pass --labeled N for the labeled ones)"
+            )
+        )
+    u = u.reshape(-1, u.shape[-1])
+    units = {"action_dim": int(u.shape[-1]), "action_scale": float(np.abs(u).max()) or 1.0}
+    return units, {"action_range": [u.min(0).round(6).tolist(), u.max(0).round(6).tolist()]}
+
+
 def _dist_info() -> tuple[int, int]:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -195,6 +221,7 @@ def train(
         raise ClaspError(f"--resume: {out} has no checkpoint to resume from")
     if not resume and last.exists():
         raise ClaspError(f"{out} already holds a run (pass --resume to continue it)")
+    action_range: dict = {}
     if resume:
         doc = read_config(last)
         try:
@@ -211,6 +238,7 @@ def train(
                 f"{last}/config.json: its training configuration is not one this clasp reads ({e})"
             ) from None
         checked_numbers(list(train_cfg.to_dict().values()), f"{last}/config.json: the training configuration", 0)
+        action_range = {k: doc["data"][k] for k in ("action_range",) if k in doc["data"]}
         if data is None:
             data, dataset = Path(doc["data"]["root"]), doc["data"].get("dataset", "reacher")
         camera, labels = doc["data"].get("camera", camera), doc["data"].get("labels", labels)
@@ -222,14 +250,11 @@ def train(
         )
     ds = open_dataset(data, dataset, model_cfg.image_size, camera, labels, show_progress and rank == 0)
     if not resume:
-        if not isinstance(ds, ReacherDataset) and model_cfg.labeled:
-            raise ClaspError(
-                f"--model {model_cfg.kind} trains on the reacher's angle labels; on {dataset} train clasp or baseline"
-            )
         model_cfg = replace(model_cfg, skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED)
+        if model_cfg.labeled:
+            units, action_range = action_units(ds, model_cfg, train_cfg.labeled)
+            model_cfg = replace(model_cfg, **units)
     check_data(ds, model_cfg)
-    if model_cfg.labeled and not resume:
-        model_cfg.action_scale = max(abs(float(v)) for v in ds.manifest["action_range_deg"]) or 1.0
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
     model = build_model(model_cfg)
@@ -256,7 +281,7 @@ def train(
     config = {
         "train": train_cfg.to_dict(),
         "preset": preset_name,
-        "data": ds.describe(),
+        "data": {**ds.describe(), **action_range},
     }
     is_main = rank == 0
 
@@ -356,6 +381,8 @@ def evaluate(model: CLASP | ForwardInverse, test: Split | BairSplit | ClipSplit)
     if model.cfg.forward_inverse:
         return {"inverse_mean_err": inverse_error(model, test, n=100)}
     if model.cfg.supervised:
+        if not isinstance(test, Split):
+            return {}  # no detector here: PushT's tables are `clasp predict --dataset pusht`
         pred = prediction_error(model, None, test, n=100)
         return {"predict_mean_err": pred.get("mean"), "predict_per_step": pred.get("per_step_mean")}
     pairs = min(1000, len(test) * (test.frames.shape[1] - 1))

@@ -157,8 +157,10 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
         run("predict", clip, "--actions", "1,2,3", "--checkpoint", run_dir / "last", "--out", tmp_path / "q.mp4"),
         "do not make 2-number actions",
     )
-    res = run("train", "--dataset", "lerobot", "--data", root, "--out", tmp_path / "sup", "--model", "supervised")
-    one_line_error(res, "--model supervised trains on the reacher's angle labels; on lerobot train clasp or baseline")
+    res = run("train", "--dataset", "lerobot", "--data", root, "--out", tmp_path / "fi", "--model", "agrawal")
+    one_line_error(
+        res, "--model agrawal trains on the reacher's angle labels; on this data train clasp, baseline or supervised"
+    )
 
 
 def test_a_folder_of_videos_of_any_size_with_labels_for_some(tmp_path: Path) -> None:

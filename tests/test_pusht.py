@@ -87,3 +87,81 @@ def test_the_reader_reads_it_and_the_chain_runs(pusht: Path, tmp_path: Path, mon
     res = run("predict", preview, "--actions", moves, "--checkpoint", run_dir / "last", "--out", tmp_path / "p.mp4")
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["frames"] == 3 and "start resized from 96x96" in res.stderr
+
+
+def test_the_detectors_find_the_agent_and_the_t_to_sub_pixel() -> None:
+    from clasp_cli.eval.pusht import block_centroid, detect_agent, detect_block, estimate_block_pose, to_px
+    from clasp_cli.media import letterbox
+    from clasp_cli.sim.pusht import explore, make_env
+
+    env = make_env(96)
+    ep = explore(env, 7, 30)
+    frames = np.stack([letterbox(f, 64) for f in ep["frames"]])  # as training sees them
+    agent = np.linalg.norm(detect_agent(frames) - to_px(ep["observation.state"], 64), axis=1)
+    block = np.linalg.norm(detect_block(frames) - to_px(block_centroid(ep["observation.block_pose"]), 64), axis=1)
+    assert np.median(agent) < 0.2 and agent.max() < 0.6, agent
+    assert np.median(block) < 0.3 and block.max() < 1.0, block
+    pose = estimate_block_pose(frames[0])
+    true = ep["observation.block_pose"][0]
+    assert np.linalg.norm(pose[:2] - true[:2]) < 6 and abs((pose[2] - true[2] + np.pi) % (2 * np.pi) - np.pi) < 0.1
+    blank = np.full((2, 64, 64, 3), 255, np.uint8)
+    assert np.isnan(detect_agent(blank)).all() and np.isnan(detect_block(blank)).all()  # nothing there: no guess
+    assert estimate_block_pose(blank[0]) is None
+
+
+def test_the_world_starts_where_asked_and_moves_by_displacements() -> None:
+    from clasp_cli.sim.pusht import PushTWorld
+
+    with PushTWorld(64) as world:
+        world.reset_to(np.array([100.0, 120.0]), np.array([300.0, 250.0, 1.0]))
+        body = world.env.unwrapped.block
+        assert np.allclose(world.state, [100, 120]) and np.allclose([*body.position, body.angle], [300, 250, 1.0])
+        before = world.state
+        after = world.step(np.array([40.0, 0.0]))
+        assert 5 < after[0] - before[0] <= 40 and abs(after[1] - before[1]) < 1  # the PD lags behind its target
+        assert world.render().shape == (64, 64, 3)
+
+
+def test_pushts_tables_and_servo_run_from_the_cli(pusht: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CLASP_HOME", str(tmp_path / "home"))
+    clasp, sup = tmp_path / "clasp", tmp_path / "sup"
+    for out, model in ((clasp, "clasp"), (sup, "supervised")):
+        res = run("train", "--dataset", "lerobot", "--data", pusht, "--out", out, "--model", model, "--steps", 1,
+                  "--batch-size", 2)  # fmt: skip
+        assert res.exit_code == 0, res.output
+    doc = json.loads((sup / "last/config.json").read_text())
+    assert doc["model"]["action_dim"] == 2 and len(doc["data"]["action_range"][0]) == 2  # 2-D moves, their range
+    res = run("fit-map", "--checkpoint", clasp / "last", "--data", pusht, "--map-steps", 10, "--heldout", 2)
+    assert res.exit_code == 0, res.output
+    res = run("predict", "--dataset", "pusht", "--data", pusht, "--checkpoint", clasp / "last", "--checkpoint",
+              sup / "last", "--sequences", 2)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)["rows"]
+    assert [r["row"] for r in rows] == ["Start State", "Random", "clasp", "sup"]
+    assert all(r["mean"] >= 0 and len(r["per_step_mean"]) == 10 for r in rows) and "T error" in res.stderr
+    goal, start = tmp_path / "goal.png", tmp_path / "start.png"
+    from clasp_cli.media import write_image
+    from clasp_cli.sim.pusht import PushTWorld
+
+    with PushTWorld(64) as world:
+        world.reset(3)
+        write_image(start, world.render())
+        world.wander(3, 3)
+        write_image(goal, world.render())
+    res = run("servo", "--env", "pusht", "--goal", goal, "--start", start, "--checkpoint", sup / "last",
+              "--out", tmp_path / "s.mp4", "--samples", 4, "--iterations", 1)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert (
+        len(doc["positions"]) == len(doc["moves"]) + 1 and doc["start_distance"] > 0 and (tmp_path / "s.mp4").is_file()
+    )
+    res = run("servo", "--env", "pusht", "--episodes", 1, "--checkpoint", clasp / "last", "--samples", 4,
+              "--iterations", 1, "--control-steps", 2)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert [r["row"] for r in json.loads(res.stdout)["rows"]] == ["Start Position", "Random", "clasp"]
+    res = run("servo", "--env", "pusht", "--goal", goal, "--start-angle", 10, "--checkpoint", clasp / "last")
+    assert res.exit_code == 2 and "--start-angle is the reacher's" in res.output
+    blank = tmp_path / "blank.png"
+    write_image(blank, np.full((64, 64, 3), 255, np.uint8))
+    res = run("servo", "--env", "pusht", "--goal", blank, "--checkpoint", clasp / "last")
+    assert res.exit_code == 2 and "no agent" in res.output

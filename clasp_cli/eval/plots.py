@@ -29,7 +29,9 @@ def _panel(x: np.ndarray, y: np.ndarray, c: np.ndarray, title: str, size: int = 
     return img[..., ::-1]  # BGR drawing → RGB
 
 
-def pca_figure(path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], u_range: tuple[float, float]) -> None:
+def pca_figure(
+    path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], u_range: tuple[float, float], unit: str = "deg"
+) -> None:
     """Side-by-side PCA scatters (title, pcs (n, 2), u (n,)) coloured by the true action, with a colour bar."""
     lo, hi = u_range
     imgs = [_panel(p[:, 0], p[:, 1], (u - lo) / max(hi - lo, 1e-9), title) for title, p, u in panels]
@@ -39,10 +41,10 @@ def pca_figure(path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], u_r
     w = min(300, row.shape[1] - 100)
     bar[10:22, 50 : 50 + w] = cv2.resize(ramp[None], (w, 1))[0]
     bar_bgr = np.ascontiguousarray(bar[..., ::-1])
-    cv2.putText(bar_bgr, f"{lo:g} deg", (5, 36), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(bar_bgr, f"{lo:.3g} {unit}", (5, 36), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(
         bar_bgr,
-        f"{hi:g} deg  (true action u)",
+        f"{hi:.3g} {unit}  (true action u)",
         (50 + w - 20, 36),
         cv2.FONT_HERSHEY_SIMPLEX,
         0.4,

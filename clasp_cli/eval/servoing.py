@@ -11,12 +11,15 @@ import numpy as np
 from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.plots import efficiency_figure
+from clasp_cli.eval.pusht import to_px
 from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
 from clasp_cli.model.store import checkpoint_name, load_predictor, packaged
 from clasp_cli.plan.cem import CEMConfig, Planner
 from clasp_cli.plan.features import Features
+from clasp_cli.plan.pusht import move_range, pusht_planner
 from clasp_cli.plan.servo import angular_distance, episode_setup, held_out_scene, servo
 from clasp_cli.progress import progress_iter
+from clasp_cli.sim.pusht import STEP_PX, PushTWorld
 from clasp_cli.sim.reacher import Reacher
 
 SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
@@ -67,7 +70,7 @@ def evaluate_servo(
                 goal_img = env.render()
                 env.reset(start)
                 run = servo(planner, env, goal_img)
-                dist.append(angular_distance(run["angles"][-1], goal))
+                dist.append(angular_distance(run["states"][-1], goal))
                 ms += [p.ms for p in run["plans"]]
             row = model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path))
             rows.append({**row, **distance_stats(dist), "ms_per_step": round(float(np.mean(ms)), 2)})
@@ -98,3 +101,70 @@ def efficiency_plot(path: Path, rows: list[dict], ylabel: str) -> None:
     if not series:
         raise ClaspError("--plot needs rows with a known number of labeled sequences")
     efficiency_figure(path, series, ylabel)
+
+
+PUSHT_SERVO_DEFAULTS = ("pusht-clasp", "pusht-supervised")
+
+
+def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, device: str) -> dict:
+    """Servoing in PushT over the same random episodes for every row: the env's start for a seed,
+    a goal where T random moves of the data's sizes take the agent from it, and the final distance
+    of the true agent position to the goal's (env px; the T, pushed or not, is not scored)."""
+    if episodes <= 0:
+        raise ClaspError(f"--episodes must be > 0, got {episodes}")
+    loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(PUSHT_SERVO_DEFAULTS)]
+    for *_, doc in loaded:
+        move_range(doc)  # PushT checkpoints only, before any episode is run
+    sizes = {m.cfg.image_size for m, *_ in loaded}
+    if len(sizes) > 1:
+        raise ClaspError(f"the checkpoints take different image sizes: {sorted(sizes)}")
+    size = sizes.pop()
+    seeds = np.random.default_rng(cfg.seed).integers(0, 2**31 - 1, episodes).tolist()
+    rng = np.random.default_rng([cfg.seed, 1])
+    with PushTWorld(size) as world:
+        setups = []  # (seed, start, goal position, goal frame)
+        for s in seeds:
+            world.reset(s)
+            start = world.state
+            world.wander(s, cfg.steps)
+            setups.append((s, start, world.state, world.render()))
+        random_final = []
+        for s, *_ in setups:
+            world.reset(s)
+            for _ in range(cfg.steps):
+                heading = rng.uniform(0, 2 * np.pi)
+                world.step(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
+            random_final.append(world.state)
+        rows = [
+            {"row": "Start Position", **distance_stats([float(np.linalg.norm(g - st)) for _, st, g, _ in setups])},
+            {
+                "row": "Random",
+                **distance_stats(
+                    [float(np.linalg.norm(g - f)) for (_, _, g, _), f in zip(setups, random_final, strict=True)]
+                ),
+            },
+        ]
+        for model, maps, path, doc in loaded:
+            planner = pusht_planner(model, maps, doc, cfg, device)
+            dist, ms = [], []
+            for s, _, goal, goal_img in progress_iter(setups, checkpoint_name(path)):
+                world.reset(s)
+                run = servo(planner, world, goal_img)
+                dist.append(float(np.linalg.norm(run["states"][-1] - goal)))
+                ms += [p.ms for p in run["plans"]]
+            row = model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path))
+            rows.append({**row, **distance_stats(dist), "ms_per_step": round(float(np.mean(ms)), 2)})
+    for r in rows:
+        r["mean_model_px"] = round(float(to_px(r["mean"], size)), 3)
+        r["of_start"] = round(r["mean"] / rows[0]["mean"], 4)
+    return {
+        "notes": [note for *_, doc in loaded for note in doc["notes"]],
+        "episodes": episodes,
+        "protocol": f"the env's start for a seed; goal = where {cfg.steps} random moves take the agent; "
+        "distance of the true final agent position to the goal's",
+        "measured_by": "the simulator's agent position (env px, 512 across)",
+        "cost": "agent (the colour detector's position in the last predicted frame against the goal's)",
+        "cem": asdict(cfg),
+        "rows": rows,
+        "markdown": markdown_table(rows, "final distance", "env px"),
+    }

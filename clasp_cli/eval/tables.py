@@ -7,9 +7,9 @@ import numpy as np
 from clasp_cli.model.config import ModelConfig
 
 
-def markdown_table(rows: list[dict], what: str = "error") -> str:
-    """Table 1 or 2 as markdown: mean ± std, median and p95 of an angle error (deg)."""
-    lines = [f"| Model | labels | {what} (deg, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
+def markdown_table(rows: list[dict], what: str = "error", unit: str = "deg") -> str:
+    """Table 1 or 2 as markdown: mean ± std, median and p95 of an error (an angle's, in deg)."""
+    lines = [f"| Model | labels | {what} ({unit}, mean ± std) | median | p95 |", "|---|---|---|---|---|"]
     for r in rows:
         name = r["row"] if "kind" not in r else f"{r['row']} ({r['kind']})"
         labels = "" if r.get("labeled") is None else str(r["labeled"])
@@ -21,7 +21,7 @@ def markdown_table(rows: list[dict], what: str = "error") -> str:
 
 
 def distance_stats(d: list[float]) -> dict:
-    """Mean, std, median, p95 and every value of per-episode distances (deg)."""
+    """Mean, std, median, p95 and every value of per-episode distances."""
     a = np.asarray(d)
     return {
         "episodes": int(a.size),

@@ -46,7 +46,7 @@ class CLASP(WorldModel):
         self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
         self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips)
         if cfg.supervised:
-            self.action_embed = mlp([1, 32, cfg.z_dim])
+            self.action_embed = mlp([cfg.action_dim, 32, cfg.z_dim])
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         else:
             self.posterior = GaussianMLP(2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim)
@@ -78,8 +78,9 @@ class CLASP(WorldModel):
         return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
 
     def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
-        """Supervised model: actions (B, N) in degrees → the latents that drive it (B, N, z_dim)."""
-        return self.action_embed((u / self.cfg.action_scale)[..., None])
+        """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → the latents that drive
+        it (B, N, z_dim)."""
+        return self.action_embed((u[..., None] if u.dim() == 2 else u) / self.cfg.action_scale)
 
     def unroll(self, g_cond: torch.Tensor, latents: torch.Tensor, indicator: float = 0.0) -> torch.Tensor:
         """The generator: LSTM(LSTM(x_{t-2}, z_{t-1}), z_t).

@@ -45,6 +45,7 @@ class ModelConfig:
     skips: bool = False  # decoder skip connections from the first frame (static textured scenes)
     forward_weight: float = 0.1  # agrawal: λ of the forward loss
     action_scale: float = 40.0  # labeled models: actions are divided by this (the data's largest |u|)
+    action_dim: int = 1  # labeled models: the action's size (the reacher's angle 1, a 2-D move 2)
     factors: int = 256  # supervised: width of the multiplicative action-state interaction
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10

@@ -111,9 +111,10 @@ def load_predictor(
     model, path = load(checkpoint, device, need)
     if model.cfg.labeled:
         doc = read_config(path)
-        low, high = checked_numbers(doc["data"]["action_range_deg"], f"{path}/config.json: action_range_deg").tolist()
         labeled = doc["train"].get("labeled") or doc["data"].get("counts", {}).get("train", "all")
-        return model, None, path, {"action_range_deg": [low, high], "labeled": labeled, "notes": []}
+        key = "action_range_deg" if "action_range_deg" in doc["data"] else "action_range"
+        bounds = checked_numbers(doc["data"].get(key), f"{path}/config.json: {key}").tolist()
+        return model, None, path, {key: bounds, "labeled": labeled, "notes": []}
     if not has_maps(path):
         raise ClaspError(f"checkpoint {path} has no action map: run `{fit_map_command(path)}`")
     maps, doc = load_maps(path, resolve_device(device))

@@ -1,8 +1,8 @@
 """The cross-entropy method in the learned action space (paper App. C, Algorithm 1).
 
 Each plan searches sequences of horizon K: M samples, a diagonal Gaussian per step refit on the
-M' cheapest, N iterations; the cost is the cosine distance between the features of the last
-predicted frame and of the goal. The first step of the best sequence is the action to execute,
+M' cheapest, N iterations; the cost compares the last predicted frame with the goal (the cosine
+distance of their features; in PushT, the distance between the agent's positions in them). The first step of the best sequence is the action to execute,
 u* = MLP_act(z*). The labeled baselines plan over actions directly, from a Gaussian spanning the
 action range. Where this departs from the paper (the first samples, rolling out projected
 latents) is in CEMConfig and docs/results.md.
@@ -20,7 +20,7 @@ from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.tensors import to_frames, to_tensor
-from clasp_cli.plan.features import Features, cosine_distance
+from clasp_cli.plan.features import Features
 
 
 @dataclass
@@ -46,7 +46,7 @@ class CEMConfig:
 class Plan:
     """One control step's plan: the action to execute and the best predicted trajectory."""
 
-    action: float
+    action: float | np.ndarray  # the reacher's angle; a (u_dim,) move where actions are vectors
     frames: np.ndarray  # (K, S, S, 3) uint8; none for the forward/inverse model
     cost: float
     ms: float
@@ -62,13 +62,14 @@ class Planner:
         maps: ActionMaps | None,
         features: Features,
         cfg: CEMConfig,
-        action_range: tuple[float, float],
+        action_range: tuple[float, float] | tuple[np.ndarray, np.ndarray],
     ) -> None:
         if not 1 <= cfg.elites <= cfg.samples:
             raise ValueError(f"elites must be between 1 and samples ({cfg.samples}), got {cfg.elites}")
         self.model, self.maps, self.features, self.cfg = model, maps, features, cfg
-        self.low, self.high = action_range
         self.device = next(model.parameters()).device
+        # Scalars for the reacher's angle, (u_dim,) bounds for vector actions (PushT's moves).
+        self.low, self.high = (torch.as_tensor(np.asarray(b, np.float32), device=self.device) for b in action_range)
         self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
         self.in_actions = model.cfg.labeled  # plan over true actions, not latents
 
@@ -78,8 +79,8 @@ class Planner:
     def _start(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """The first sampling distribution (mean, std) over k steps."""
         if self.in_actions:
-            mu = torch.full((k,), (self.low + self.high) / 2, device=self.device)
-            return mu, torch.full((k,), (self.high - self.low) / 2, device=self.device)
+            shape = (k, *self.low.shape)
+            return ((self.low + self.high) / 2).expand(shape), ((self.high - self.low) / 2).expand(shape)
         z_dim = self.model.cfg.z_dim
         if self.cfg.init == "posterior":
             return self.maps.z_mean.expand(k, z_dim), self.maps.z_std.expand(k, z_dim)
@@ -120,20 +121,21 @@ class Planner:
         cond_latents = None
         if self.model.cfg.supervised and len(observed) > 1:
             u = torch.tensor(np.asarray(past_actions, np.float32), device=self.device)
-            cond_latents = self.model.embed_actions(u)[None]
+            cond_latents = self.model.embed_actions(u[None])
         state = self.model.observe(frames, cond_latents)  # shared by all M rollouts of every iteration
         mu, sigma = self._start(k)
         for _ in range(cfg.iterations):
             x = mu + sigma * self._noise((cfg.samples, *mu.shape))
             phi, decode = self.model.imagine(state, self._drive(x), self.features)
-            cost = cosine_distance(phi, goal_features)
+            cost = self.features.distance(phi, goal_features)
             order = torch.argsort(cost)
             elite = x[order[: cfg.elites]]
             mu, sigma = elite.mean(0), elite.std(0, unbiased=False) + 1e-3
         best = int(order[0])
         first = x[best, 0]
-        u = float(first) if self.in_actions else float(self.maps.action(first))
-        u = float(np.clip(u, self.low, self.high))  # the reacher executes only the trained range
+        u = first if self.in_actions else self.maps.action(first)
+        u = u.clamp(self.low, self.high).cpu().numpy()  # only the trained range is executed
+        u = float(u) if u.ndim == 0 else u
         ms = (time.perf_counter() - t0) * 1000
         video = to_frames(decode(best)) if decode is not None else np.zeros((0, *observed.shape[1:]), np.uint8)
         return Plan(u, video, float(cost[best]), ms)

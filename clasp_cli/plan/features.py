@@ -4,7 +4,9 @@ predicted frame and of the goal (paper App. C uses VGG16).
 - `encoder`: the video model's own encoder CNN_e (ships with every checkpoint);
 - `pixels`: the frame itself, centred on the mean grey;
 - `vgg16:PATH`: VGG16's convolutional features from a weights file the user supplies
-  (torchvision's layout, `features.N.weight`; .pth or .safetensors), built without torchvision.
+  (torchvision's layout, `features.N.weight`; .pth or .safetensors), built without torchvision;
+- `agent`: PushT's agent position, read by its colour detector (eval/pusht.py); the cost is then
+  the distance between the positions in px, and a frame that lost the agent costs the frame's side.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ from safetensors.torch import load_file
 from torch import nn
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.eval.pusht import detect_agent
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
+from clasp_cli.model.tensors import to_frames
 
 VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -66,21 +70,31 @@ class Features(nn.Module):
     def __init__(self, kind: str, model: CLASP | ForwardInverse) -> None:
         super().__init__()
         self.kind = kind
+        self.lost = model.cfg.image_size  # the agent cost of a frame that lost it
         if kind == "encoder":
             self.net = model.encoder
         elif kind.startswith("vgg16:"):
             self.net = load_vgg16(Path(kind.split(":", 1)[1]))
             self.register_buffer("mean", torch.tensor(IMAGENET_MEAN)[:, None, None])
             self.register_buffer("std", torch.tensor(IMAGENET_STD)[:, None, None])
-        elif kind != "pixels":
-            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels or vgg16:PATH")
+        elif kind not in ("pixels", "agent"):
+            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent or vgg16:PATH")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.kind == "encoder":
             return self.net(x)[0]
         if self.kind == "pixels":
             return (x - 0.5).flatten(1)
+        if self.kind == "agent":
+            return torch.from_numpy(detect_agent(to_frames(x))).float().to(x.device)
         return self.net((x - self.mean) / self.std).flatten(1)
+
+    def distance(self, f: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The cost of each row of f (B, D) against the goal's features (D,)."""
+        if self.kind == "agent":
+            d = (f - goal[None]).norm(dim=1)
+            return torch.nan_to_num(d, nan=float(self.lost))
+        return cosine_distance(f, goal)
 
 
 def cosine_distance(f: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

@@ -21,17 +21,19 @@ from clasp_cli.model.store import load_predictor
 from clasp_cli.plan.cem import CEMConfig, Plan, Planner
 from clasp_cli.plan.features import Features
 from clasp_cli.sim.backgrounds import BackgroundSource, source_from_manifest
+from clasp_cli.sim.pusht import PushTWorld
 from clasp_cli.sim.reacher import Appearance, Reacher, wrap_deg
 
 
-def servo(planner: Planner, env: Reacher, goal: np.ndarray) -> dict:
+def servo(planner: Planner, env: Reacher | PushTWorld, goal: np.ndarray) -> dict:
     """Run T control steps in `env` from its current state toward the goal image.
 
-    Returns the executed frames (T+1, S, S, 3), the plans and per-step actions and angles.
+    Returns the executed frames (T+1, S, S, 3), the plans, and the state after every step (`states`:
+    the reacher's angle, PushT's agent position).
     """
     g = planner.goal_features(goal)
     cfg = planner.cfg
-    frames, plans, angles = [env.render()], [], [env.angle]
+    frames, plans, states = [env.render()], [], [env.state]
     for t in range(cfg.steps):
         # The horizon shrinks to the steps left, so that the plan must arrive by step T (with a
         # fixed K, each step executes only a fraction of a K-step plan and never arrives).
@@ -45,8 +47,8 @@ def servo(planner: Planner, env: Reacher, goal: np.ndarray) -> dict:
         env.step(plan.action)
         frames.append(env.render())
         plans.append(plan)
-        angles.append(env.angle)
-    return {"frames": np.stack(frames), "plans": plans, "angles": angles}
+        states.append(env.state)
+    return {"frames": np.stack(frames), "plans": plans, "states": states}
 
 
 def angular_distance(a: float, b: float) -> float:
@@ -165,7 +167,7 @@ def servo_files(
     write_video(out, run["frames"])
     if plot is not None:
         write_image(plot, plan_figure(run["plans"], run["frames"], goal_img))
-    final = run["angles"][-1]
+    final = run["states"][-1]
     return {
         "checkpoint": str(path),
         "out": str(out),
@@ -176,7 +178,7 @@ def servo_files(
         "goal_angle": None if np.isnan(goal_angle) else round(goal_angle, 3),
         "reachable": reachable,
         "actions": [round(p.action, 3) for p in run["plans"]],
-        "angles": [round(a, 3) for a in run["angles"]],
+        "angles": [round(a, 3) for a in run["states"]],
         "final_angle": round(final, 3),
         "final_distance": None if np.isnan(goal_angle) else round(angular_distance(final, goal_angle), 3),
         "plan_cost_per_step": [round(p.cost, 6) for p in run["plans"]],  # cosine distance of the best plan

@@ -2,8 +2,9 @@
 an exploration policy that makes training video in it.
 
 The agent (a disc) is commanded by target positions, as in LeRobot's `pusht` data; the policy moves
-the target at most STEP_PX from the agent each frame (in the env's 512-px units), mostly toward the
-T block, so that it often touches and pushes it, and otherwise in a persistent random direction.
+the target 0.3–1 × STEP_PX from the agent each frame (in the env's 512-px units), in phases of a
+few frames: mostly toward the T block and on through it, so that it often pushes it, otherwise in
+a random direction; every move is turned by a random angle.
 What CLASP grounds is the agent's displacement per frame (BAIR's convention: the change of the
 end effector's position).
 """
@@ -13,14 +14,21 @@ from __future__ import annotations
 import numpy as np
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.media import letterbox
 
 ENV_ID = "gym_pusht/PushT-v0"
 WORLD_PX = 512.0  # the env's units: positions in [0, 512]
-# The largest commanded move per frame: 48 of the env's px, 9 px of a 96-px frame. The agent's PD
-# control lags behind it: it moves 10.3 env px a frame on average, 19.5 at most (docs/data.md).
-STEP_PX = 48.0
+# The largest commanded move per frame: 128 of the env's px, 16 px of a 64-px frame. The agent's PD
+# control lags behind it: it moves about 27 env px a frame on average (3.3 px at 64 px, about its
+# own diameter), 51 at most. At 48 env px it moved 1.3 px at 64 px: too little for a video model to
+# pay for a latent that says where (docs/experiments.md).
+STEP_PX = 128.0
+IMAGE_PX = 96  # frames as LeRobot's pusht data has them
 PUSH_PROBABILITY = 0.7  # of a new phase aiming at the block rather than wandering
-PHASE_STEPS = (5, 15)  # how long a phase lasts, in frames
+PHASE_STEPS = (3, 9)  # how long a phase lasts, in frames
+# Each frame's move turns by a random angle of this spread (rad) and has a random length: what
+# the agent does next is not foretold by what it did, as a random policy's actions are not.
+JITTER_RAD = 0.6
 
 
 def make_env(size: int) -> object:
@@ -49,9 +57,12 @@ def explore(env: object, seed: int, length: int) -> dict[str, np.ndarray]:
             left, heading = int(rng.integers(*PHASE_STEPS)), rng.uniform(0, 2 * np.pi)
             aim = pose[:2] + rng.normal(0, 25, 2)  # a point on or near the block
         left -= 1
-        direction = aim - pos if phase == "push" else np.array([np.cos(heading), np.sin(heading)]) * STEP_PX
+        direction = aim - pos if phase == "push" else np.array([np.cos(heading), np.sin(heading)])
         dist = float(np.linalg.norm(direction))
-        move = direction / max(dist, 1e-9) * min(dist, STEP_PX) * rng.uniform(0.6, 1.0)
+        if phase == "push" and dist < STEP_PX / 2:  # at the block: push on through it
+            aim = aim + direction / max(dist, 1e-9) * STEP_PX
+        angle = np.arctan2(direction[1], direction[0]) + rng.normal(0, JITTER_RAD)
+        move = np.array([np.cos(angle), np.sin(angle)]) * STEP_PX * rng.uniform(0.3, 1.0)
         goal = np.clip(pos + move, 10, WORLD_PX - 10)
         frames.append(obs["pixels"])
         agent.append(pos)
@@ -71,3 +82,60 @@ def block_moves(block_pose: np.ndarray, px: float = 0.5, rad: float = np.radians
     d = np.diff(block_pose, axis=0)
     turn = np.abs((d[:, 2] + np.pi) % (2 * np.pi) - np.pi)
     return (np.linalg.norm(d[:, :2], axis=1) > px) | (turn > rad)
+
+
+class PushTWorld:
+    """PushT as servoing drives it: frames at a model's size (rendered at `render_px`, the data's,
+    then letterboxed as training saw them), and moves executed as displacements of the agent."""
+
+    def __init__(self, size: int, render_px: int = IMAGE_PX) -> None:
+        self.size, self.env = size, make_env(render_px)
+        self._obs: dict = {}
+
+    def reset(self, seed: int) -> None:
+        """The env's own random start for `seed` (the agent and the T anywhere)."""
+        self._obs, _ = self.env.reset(seed=seed)
+
+    def reset_to(self, agent: np.ndarray, block_pose: np.ndarray) -> None:
+        """Put the agent and the T (x, y, angle, as `observation.block_pose` records it) where given.
+        gym-pusht sets the T's angle about its centre of gravity after its position, which moves
+        its origin: the position asked for is corrected once by the difference."""
+        want = np.asarray(block_pose, np.float64)
+        ask = want.copy()
+        for _ in range(2):
+            self._obs, info = self.env.reset(options={"reset_to_state": [*agent, *ask]})
+            ask[:2] += want[:2] - np.asarray(info["block_pose"], np.float64)[:2]
+
+    @property
+    def state(self) -> np.ndarray:
+        """The agent's position, (2,) in the env's units."""
+        return np.asarray(self._obs["agent_pos"], np.float64)
+
+    def render(self) -> np.ndarray:
+        """The current frame, (size, size, 3) uint8."""
+        return letterbox(np.asarray(self._obs["pixels"]), self.size)
+
+    def step(self, move: np.ndarray) -> np.ndarray:
+        """Command the agent to its position + `move` (env units, kept inside the walls); returns
+        where it got to in one control step (its PD control lags behind the target)."""
+        target = np.clip(self.state + np.asarray(move, np.float64), 10, WORLD_PX - 10)
+        self._obs, *_ = self.env.step(target)
+        return self.state
+
+    def wander(self, seed: int, steps: int) -> None:
+        """`steps` random moves from the current state, of the training data's sizes, in a slowly
+        turning direction (how servo episodes draw their goals)."""
+        rng = np.random.default_rng(seed)
+        heading = rng.uniform(0, 2 * np.pi)
+        for _ in range(steps):
+            heading += rng.normal(0, 0.5)
+            self.step(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
+
+    def close(self) -> None:
+        self.env.close()
+
+    def __enter__(self) -> PushTWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

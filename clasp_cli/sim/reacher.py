@@ -153,6 +153,11 @@ class Reacher:
         quat = pb.getQuaternionFromEuler([0, 0, math.radians(self.angle)])
         pb.resetBasePositionAndOrientation(self._arm, [0, 0, 0], quat, physicsClientId=self._client)
 
+    @property
+    def state(self) -> float:
+        """What servoing measures: the arm's angle (degrees)."""
+        return self.angle
+
     def step(self, action: float) -> float:
         """Rotate counter-clockwise by `action` degrees; returns the new absolute angle."""
         self.reset(self.angle + float(action))
