@@ -1,6 +1,8 @@
 """Regenerate examples/: start.png, goal.png, recipient.png, donor.mp4 and labels.json, and the
 variants' examples/backgrounds/ and examples/agents/ (donor.mp4, recipient.png, labels.json;
-backgrounds also start.png, goal.png and the goal's background.png for servo).
+backgrounds also start.png, goal.png and the goal's background.png for servo), and PushT's
+pusht-start.png and pusht-goal.png (the env's start for seed 11, and where 8 random moves take the
+agent from it; needs the .[pusht] extra).
 
 The plain four are rendered by `clasp gen-data` (plain variant, seed 2026): the donor is a 10-step
 test sequence, the recipient another sequence's first frame, and the goal lies 5 actions after
@@ -117,5 +119,16 @@ def variant_examples() -> None:
         write_labels(folder / "labels.json", labels, 64, note=f"{variant} variant: held-out scene")
 
 
+def pusht_examples() -> None:
+    from clasp_cli.sim.pusht import PushTWorld
+
+    with PushTWorld(64) as world:
+        world.reset(11)
+        write_image(HERE / "pusht-start.png", world.render())
+        world.wander(11, 8)
+        write_image(HERE / "pusht-goal.png", world.render())
+
+
 if __name__ == "__main__":
     main()
+    pusht_examples()

@@ -21,12 +21,13 @@ _BLOCK_RGB = np.array([[143.0, 163.0, 184.0], [119.0, 136.0, 153.0]])  # its fil
 
 
 def _blue(frames: np.ndarray) -> np.ndarray:
-    """Per pixel, how much of the agent's colour it holds, 0..1: blue over the mean of red and green
-    is 140 for the agent, 25 for the block, ≤ 0 for white, the goal zone and the walls; a pixel
-    half agent, half anything else is ≥ 45."""
+    """Per pixel, how much of the agent's colour it holds, 0..1, from blue over the larger of red
+    and green: 120–130 for the agent (outline, fill), about 20 for the T's greys, ≤ 0 for white, the
+    goal zone and the walls; a pixel half agent, half anything else is ≥ 60, and so is the darker,
+    washed-out blue a blurred prediction draws."""
     f = frames.astype(np.float32)
-    excess = f[..., 2] - 0.5 * (f[..., 0] + f[..., 1])
-    return np.clip((excess - 30.0) / 110.0, 0.0, 1.0)
+    excess = f[..., 2] - np.maximum(f[..., 0], f[..., 1])
+    return np.clip((excess - 25.0) / 80.0, 0.0, 1.0)
 
 
 def _gray(frames: np.ndarray) -> np.ndarray:
