@@ -85,6 +85,15 @@ def _relative(found: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, float]
     return rel, float(lost.mean())
 
 
+def _origin(frames: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Where the agent starts, (N, 2) px: detected in the true frame (so that the detector's own
+    bias cancels in a displacement), the recorded position where it is not seen (at a wall)."""
+    found = detect_agent(frames)
+    missing = ~np.isfinite(found).all(-1)
+    found[missing] = to_px(positions[missing], frames.shape[1])
+    return found
+
+
 def _detect(frames: np.ndarray, fn: object) -> np.ndarray:
     return fn(frames.reshape(-1, *frames.shape[-3:])).reshape(*frames.shape[:-3], 2)
 
@@ -101,7 +110,7 @@ class PredictionTask:
         self.clips, self.k, self.f = clips, n_cond, n_future
         s, k, end = clips.size, n_cond, n_cond + n_future
         self.true_dp = to_px(clips.positions[:, k:end] - clips.positions[:, k - 1 : k], s)
-        self.origin = detect_agent(clips.frames[:, k - 1])
+        self.origin = _origin(clips.frames[:, k - 1], clips.positions[:, k - 1])
         self.true_block = _detect(clips.frames[:, k - 1 : end], detect_block)  # (N, 1 + F, 2)
         # Clips whose true T is seen in every frame (not pushed partly off the frame), and moves.
         seen = np.isfinite(self.true_block).all((1, 2))
@@ -234,7 +243,7 @@ def evaluate_transplant_pusht(
     donors = np.array([d for d, _ in pairs])
     recips = np.array([r for _, r in pairs])
     true_dp = to_px(clips.positions[donors, 1 : n_future + 1] - clips.positions[donors, :1], size)
-    origin = detect_agent(clips.frames[recips, 0])
+    origin = _origin(clips.frames[recips, 0], clips.positions[recips, 0])
     start = error_stats(np.linalg.norm(true_dp, axis=-1), size)
     rows, panels, strips = [{"row": "Start State", **start}], [], []
     probes = probe_sets(ds, data, size, seed)
