@@ -13,7 +13,7 @@ from clasp_cli.data.bair import BairDataset
 from clasp_cli.data.dataset import ReacherDataset, Split
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.angle import detect_angles, detector_for, error_report
-from clasp_cli.eval.tables import markdown_table, model_row
+from clasp_cli.eval.tables import markdown_table, model_rows
 from clasp_cli.files import atomic_path
 from clasp_cli.media import write_video
 from clasp_cli.model.clasp import CLASP
@@ -128,10 +128,7 @@ def evaluate_predict(
     loaded = [load_predictor(spec, device, "video") for spec in checkpoints or packaged(PREDICT_DEFAULTS)]
     for model, _, path, _ in loaded:
         check_size(ds.image_size, model, path)  # every checkpoint must fit the data before any row is computed
-    for model, maps, path, doc in loaded:
-        rows.append(
-            {**model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path)), **task.model(model, maps)}
-        )
+    rows += model_rows(loaded, task.model)
     return {
         "notes": [note for *_, doc in loaded for note in doc["notes"]],
         "data": str(data),

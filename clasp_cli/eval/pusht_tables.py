@@ -19,7 +19,7 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.eval.latent import frame_pairs, posterior_means, probe_report
 from clasp_cli.eval.plots import pca_figure
 from clasp_cli.eval.pusht import detect_agent, detect_block, to_px
-from clasp_cli.eval.tables import model_row
+from clasp_cli.eval.tables import model_row, model_rows
 from clasp_cli.media import write_image
 from clasp_cli.model.inference import predict, transplant
 from clasp_cli.model.store import check_size, checkpoint_name, load_predictor, packaged
@@ -187,10 +187,7 @@ def evaluate_predict_pusht(
     _, clips = open_pusht(data, size, n)
     task = PredictionTask(clips, n_cond, n_future)
     rows = [{"row": "Start State", **task.start_state()}, {"row": "Random", **task.random_moves(seed)}]
-    for model, maps, path, doc in loaded:
-        rows.append(
-            {**model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path)), **task.model(model, maps)}
-        )
+    rows += model_rows(loaded, task.model)
     return {
         "notes": [note for *_, doc in loaded for note in doc["notes"]],
         "data": str(data),

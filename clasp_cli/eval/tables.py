@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from clasp_cli.model.config import ModelConfig
+from clasp_cli.model.store import checkpoint_name
 
 
 def markdown_table(rows: list[dict], what: str = "error", unit: str = "deg") -> str:
@@ -34,6 +37,14 @@ def distance_stats(d: list[float]) -> dict:
 def model_row(name: str, cfg: ModelConfig, labeled: object, checkpoint: str) -> dict:
     """The columns every model row of a table starts with."""
     return {"row": name, "kind": cfg.kind, "labeled": labeled, "checkpoint": checkpoint}
+
+
+def model_rows(loaded: list[tuple], measure: Callable[[object, object], dict]) -> list[dict]:
+    """One table row per loaded checkpoint (model, maps, path, doc): its columns, then `measure`'s."""
+    return [
+        {**model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path)), **measure(model, maps)}
+        for model, maps, path, doc in loaded
+    ]
 
 
 def rounded(values: np.ndarray) -> list[float | None]:

@@ -15,11 +15,11 @@ import numpy as np
 from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.pusht import detect_agent, estimate_block_pose, to_px, to_world
-from clasp_cli.media import fit_size, read_frames, write_image, write_video
+from clasp_cli.media import fit_size, read_frames
 from clasp_cli.model.store import load_predictor
 from clasp_cli.plan.cem import CEMConfig, Planner
 from clasp_cli.plan.features import Features
-from clasp_cli.plan.servo import plan_figure, servo
+from clasp_cli.plan.servo import servo, write_run
 from clasp_cli.sim.pusht import PushTWorld
 
 
@@ -95,9 +95,7 @@ def servo_pusht_files(
         if auto_horizon:
             planner_cfg = replace(planner_cfg, horizon=planner_cfg.steps)
         run = servo(pusht_planner(model, maps, doc, planner_cfg, device), world, goal_img)
-    write_video(out, run["frames"])
-    if plot is not None:
-        write_image(plot, plan_figure(run["plans"], run["frames"], goal_img))
+    write_run(run, goal_img, out, plot)
     final = run["states"][-1]
     return {
         "checkpoint": str(path),

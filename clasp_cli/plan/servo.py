@@ -92,6 +92,13 @@ def plan_figure(plans: list[Plan], observations: np.ndarray, goal: np.ndarray, a
     return np.concatenate(rows, axis=0)
 
 
+def write_run(run: dict, goal: np.ndarray, out: Path, plot: Path | None) -> None:
+    """The executed video, and with `plot` the figure of every replanned trajectory."""
+    write_video(out, run["frames"])
+    if plot is not None:
+        write_image(plot, plan_figure(run["plans"], run["frames"], goal))
+
+
 def _image(path: Path, size: int) -> np.ndarray:
     frames = read_frames(path)
     if frames.shape[1:3] != (size, size):
@@ -164,9 +171,7 @@ def servo_files(
     with Reacher(appearance, size=size, background=scene) as env:
         env.reset(start_angle)
         run = servo(planner, env, goal_img)
-    write_video(out, run["frames"])
-    if plot is not None:
-        write_image(plot, plan_figure(run["plans"], run["frames"], goal_img))
+    write_run(run, goal_img, out, plot)
     final = run["states"][-1]
     return {
         "checkpoint": str(path),
