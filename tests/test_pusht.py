@@ -107,6 +107,9 @@ def test_the_detectors_find_the_agent_and_the_t_to_sub_pixel() -> None:
     blank = np.full((2, 64, 64, 3), 255, np.uint8)
     assert np.isnan(detect_agent(blank)).all() and np.isnan(detect_block(blank)).all()  # nothing there: no guess
     assert estimate_block_pose(blank[0]) is None
+    blue = np.zeros((1, 64, 64, 3), np.uint8)
+    blue[..., 2] = 200  # the reacher's floor is blue: no agent there
+    assert np.isnan(detect_agent(blue)).all()
 
 
 def test_the_world_starts_where_asked_and_moves_by_displacements() -> None:

@@ -61,10 +61,14 @@ def _box3(m: np.ndarray) -> np.ndarray:
 
 def detect_agent(frames: np.ndarray) -> np.ndarray:
     """The agent's centre, (N, 2) px, in (N, S, S, 3) uint8 frames; NaN where less than a third
-    of its disc shows."""
+    of its disc shows, or where the frame holds more blue than four discs (not a PushT frame: the
+    reacher's blue floor, say)."""
     size = frames.shape[1]
     r = AGENT_RADIUS * size / WORLD_PX
-    return _centroid(_blue(frames), min_mass=np.pi * r * r / 3, window=2 * r + 1)
+    blue = _blue(frames)
+    found = _centroid(blue, min_mass=np.pi * r * r / 3, window=2 * r + 1)
+    found[blue.sum((1, 2)) > 4 * np.pi * r * r] = np.nan
+    return found
 
 
 def detect_block(frames: np.ndarray) -> np.ndarray:
