@@ -551,7 +551,10 @@ def predict_cmd(
 @guarded
 def servo_cmd(
     goal: Annotated[Optional[Path], typer.Option(metavar="IMAGE", help="Goal image.")] = None,
-    start: Annotated[Optional[Path], typer.Option(metavar="IMAGE", help="Start image (its angle is detected).")] = None,
+    start: Annotated[
+        Optional[Path],
+        typer.Option(metavar="IMAGE", help="Start image (the arm's angle, or PushT's agent and T, are read from it)."),
+    ] = None,
     start_angle: Annotated[
         Optional[float], typer.Option(metavar="DEG", help="Start angle in [0, 360) (default: random).")
     ] = None,

@@ -2,8 +2,8 @@
 
 Each plan searches sequences of horizon K: M samples, a diagonal Gaussian per step refit on the
 M' cheapest, N iterations; the cost compares the last predicted frame with the goal (the cosine
-distance of their features; in PushT, the distance between the agent's positions in them). The first step of the best sequence is the action to execute,
-u* = MLP_act(z*). The labeled baselines plan over actions directly, from a Gaussian spanning the
+distance of their features; in PushT, the distance between the agent's positions in them). The
+first step of the best sequence is the action to execute, u* = MLP_act(z*). The labeled baselines plan over actions directly, from a Gaussian spanning the
 action range. Where this departs from the paper (the first samples, rolling out projected
 latents) is in CEMConfig and docs/results.md.
 """
