@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import wraps
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from typer.core import TyperGroup
@@ -17,6 +17,9 @@ from typer.core import TyperGroup
 from clasp_cli import __version__
 from clasp_cli.errors import ClaspError, Interrupted
 from clasp_cli.files import atomic_path
+
+if TYPE_CHECKING:  # the CLI imports the rest lazily, per command
+    from clasp_cli.plan.cem import CEMConfig
 
 
 class OneLineErrors(TyperGroup):
@@ -650,7 +653,7 @@ def _servo_pusht(
     out: Path,
     plot: Optional[Path],
     episodes: Optional[int],
-    cfg: object,
+    cfg: CEMConfig,
     cost: str,
     device: str,
     json_out: Optional[Path],

@@ -55,10 +55,13 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
     dst.mkdir()
     shutil.copy(run / "last" / "model.safetensors", dst / "model.safetensors")
     config = json.loads((run / "last" / "config.json").read_text())
-    manifest = json.loads((data / "manifest.json").read_text())
-    if config["data"]["sha256"] != manifest["checksums"]["sha256"]:
+    if (data / "manifest.json").is_file():  # a reacher dataset: its checksum
+        manifest = json.loads((data / "manifest.json").read_text())
+        if config["data"]["sha256"] != manifest["checksums"]["sha256"]:
+            sys.exit(f"{run} was not trained on {data}")
+        config["data"].setdefault("counts", manifest["counts"])  # runs older than the field
+    elif Path(config["data"]["root"]).resolve() != data.resolve():  # video clasp did not make: its folder
         sys.exit(f"{run} was not trained on {data}")
-    config["data"].setdefault("counts", manifest["counts"])  # runs older than the field
     (dst / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     trainer = json.loads((run / "last" / "trainer.json").read_text())
     log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
@@ -68,6 +71,7 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
         "train_wall_s": log[-1]["wall_s"],
         "steps_per_s": log[-1]["steps_per_s"],
         "machine": f"2 CPU cores (AVX2), torch threads: {threads}",
+        "last_log": log[-1],
     }
 
 

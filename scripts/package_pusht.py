@@ -14,35 +14,13 @@ python scripts/package_pusht.py --data DATA --clasp RUN --baseline RUN --supervi
 import argparse
 import json
 import shutil
-import sys
 from pathlib import Path
 
-from package_prediction import CKPTS, ROOT, clasp, fit_into
+from package_prediction import CKPTS, ROOT, clasp, copy_run, fit_into
 
 CLIPS_PER_EPISODE = 5  # 100-frame episodes in 20-frame clips
 LABELS = (10, 100, 900)  # episodes
 FIGURES = ROOT / "docs" / "figures"
-
-
-def copy_run(run: Path, name: str, data: Path) -> dict:
-    dst = CKPTS / name
-    if dst.exists():
-        shutil.rmtree(dst)
-    dst.mkdir()
-    shutil.copy(run / "last" / "model.safetensors", dst / "model.safetensors")
-    config = json.loads((run / "last" / "config.json").read_text())
-    if Path(config["data"]["root"]).resolve() != data.resolve():
-        sys.exit(f"{run} was not trained on {data}")
-    (dst / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    trainer = json.loads((run / "last" / "trainer.json").read_text())
-    log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    return {
-        "steps": trainer["step"],
-        "train_wall_s": log[-1]["wall_s"],
-        "steps_per_s": log[-1]["steps_per_s"],
-        "machine": "2 CPU cores (AMD EPYC, AVX2), one torch thread, two other runs training beside it",
-        "last_log": log[-1],
-    }
 
 
 def main() -> None:
@@ -56,9 +34,11 @@ def main() -> None:
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
     data = str(args.data)
-    info = {
-        kind: copy_run(getattr(args, kind), f"pusht-{kind}", args.data) for kind in ("clasp", "baseline", "supervised")
-    }
+    beside = "the three runs side by side on the 2 cores (AMD EPYC)"
+    info = {}
+    for kind in ("clasp", "baseline", "supervised"):
+        run = copy_run(getattr(args, kind), f"pusht-{kind}", args.data)
+        info[kind] = {**run, "machine": f"{run['machine']}; {beside}"}
     fits = {kind: fit_into(f"pusht-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in ("clasp", "baseline")}
     args.maps.mkdir(parents=True, exist_ok=True)
     mapped = {100: str(CKPTS / "pusht-clasp")}

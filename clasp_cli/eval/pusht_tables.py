@@ -8,6 +8,7 @@ Errors are in px of the model's frames (64 px across) and in the env's units (51
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +22,9 @@ from clasp_cli.eval.plots import pca_figure
 from clasp_cli.eval.pusht import detect_agent, detect_block, to_px
 from clasp_cli.eval.tables import model_row, model_rows
 from clasp_cli.media import write_image
+from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.inference import predict, transplant
+from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.store import check_size, checkpoint_name, load_predictor, packaged
 from clasp_cli.progress import progress_iter
 from clasp_cli.sim.pusht import WORLD_PX
@@ -94,7 +97,7 @@ def _origin(frames: np.ndarray, positions: np.ndarray) -> np.ndarray:
     return found
 
 
-def _detect(frames: np.ndarray, fn: object) -> np.ndarray:
+def _detect(frames: np.ndarray, fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     return fn(frames.reshape(-1, *frames.shape[-3:])).reshape(*frames.shape[:-3], 2)
 
 
@@ -142,7 +145,7 @@ class PredictionTask:
         u = pool[np.random.default_rng(seed).integers(0, len(pool), (len(self.true_dp), self.f))]
         return self._row(to_px(np.cumsum(u, axis=1), self.clips.size), None)
 
-    def model(self, model: object, maps: object, batch: int = 50) -> dict:
+    def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
         """A model's row (maps: its MLP_lat; None for the supervised model)."""
         k, end, c = self.k, self.k + self.f, self.clips
         preds = []

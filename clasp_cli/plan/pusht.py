@@ -16,6 +16,9 @@ from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.pusht import detect_agent, estimate_block_pose, to_px, to_world
 from clasp_cli.media import fit_size, read_frames
+from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.forward_inverse import ForwardInverse
+from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.store import load_predictor
 from clasp_cli.plan.cem import CEMConfig, Planner
 from clasp_cli.plan.features import Features
@@ -33,7 +36,9 @@ def move_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def pusht_planner(model: object, maps: object, doc: dict, cfg: CEMConfig, device: str) -> Planner:
+def pusht_planner(
+    model: CLASP | ForwardInverse, maps: ActionMaps | None, doc: dict, cfg: CEMConfig, device: str
+) -> Planner:
     """The CEM planner with the agent-position cost, over the moves the checkpoint knows."""
     return Planner(model, maps, Features("agent", model).to(resolve_device(device)), cfg, move_range(doc))
 
