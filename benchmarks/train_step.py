@@ -1,7 +1,14 @@
-"""Cost of one training step on this machine: s/step, frames/s, GFLOP/s, and where the time goes.
+"""Cost of one training step on this machine, for each way of running it, alternated in one run.
 
 python benchmarks/train_step.py [--preset cpu] [--model clasp] [--batch 16] [--steps 10] [--threads 0]
-Prints JSON; --profile adds the top operators by CPU time.
+    [--variants fp32,channels_last,compile] [--profile]
+
+Variants: fp32 (plain), channels_last, bf16 (autocast; only fast with AMX or AVX-512-BF16),
+compile (torch.compile of the step), and '+' joins them (bf16+channels_last). Every variant starts
+from the same weights and sees the same batches; their steps are interleaved round by round, so a
+machine that slows down slows all of them alike. Prints JSON: s/step (median), speedup over the
+first variant, compile/warm-up time, GFLOP/s, and the largest relative difference of the loss from
+the first variant's over the timed steps. --profile adds the first variant's top operators.
 """
 
 import argparse
@@ -11,10 +18,42 @@ import time
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from clasp_cli.device import autocast, fast_bf16
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import build_config
 
-PEAK_GFLOPS = 180.0  # 2 cores × AVX2 FMA fp32, measured with a matrix-product loop on this machine
+PEAK_GFLOPS = 180.0  # 2 cores × AVX2 FMA fp32, measured with a matrix-product loop on the AMD EPYC
+
+
+class Variant:
+    """One way of running the step: its own copy of the model and optimizer."""
+
+    def __init__(self, name: str, cfg, lr: float) -> None:
+        parts = set(name.split("+"))
+        unknown = parts - {"fp32", "channels_last", "bf16", "compile"}
+        if unknown:
+            raise SystemExit(f"unknown variant part(s) {sorted(unknown)}")
+        torch.manual_seed(0)
+        self.name, self.model = name, CLASP(cfg)
+        if "channels_last" in parts:
+            self.model = self.model.to(memory_format=torch.channels_last)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=lr)
+        self.precision = "bf16" if "bf16" in parts else "fp32"
+        self.fn = torch.compile(self.model) if "compile" in parts else self.model
+        self.n_cond = cfg.n_cond
+        self.times: list[float] = []
+        self.losses: list[float] = []
+
+    def step(self, x: torch.Tensor, seed: int) -> tuple[float, float]:
+        torch.manual_seed(seed)  # the same posterior samples in every variant
+        t0 = time.perf_counter()
+        with autocast(self.precision, x.device):
+            loss, _ = self.fn(x, None, self.n_cond)
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        dt = time.perf_counter() - t0
+        return dt, float(loss)
 
 
 def main() -> None:
@@ -24,48 +63,57 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--variants", default="fp32,channels_last")
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg, tcfg = build_config(args.preset, args.model)
-    torch.manual_seed(0)
-    model = CLASP(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=tcfg.lr)
-    x = torch.rand(args.batch, cfg.seq_len, 3, cfg.image_size, cfg.image_size)
-
-    def step() -> None:
-        loss, _ = model.loss(x, n_cond=cfg.n_cond)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-
-    for _ in range(2):
-        step()
-    with FlopCounterMode(display=False) as fc:
-        step()
-    flops = fc.get_total_flops()
-    times = []
-    for _ in range(args.steps):
+    gen = torch.Generator().manual_seed(0)
+    batches = [torch.rand(args.batch, cfg.seq_len, 3, cfg.image_size, cfg.image_size, generator=gen) for _ in range(4)]
+    variants = [Variant(name, cfg, tcfg.lr) for name in args.variants.split(",")]
+    warm = {}
+    for v in variants:  # two untimed steps each: allocation, and for compile its compilation
         t0 = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t0)
-    s = sorted(times)[len(times) // 2]
+        for i in range(2):
+            v.step(batches[i % 4], i)
+        warm[v.name] = round(time.perf_counter() - t0, 1)
+    for i in range(args.steps):
+        for v in variants:
+            dt, loss = v.step(batches[i % 4], 100 + i)
+            v.times.append(dt)
+            v.losses.append(loss)
+    with FlopCounterMode(display=False) as fc:
+        variants[0].step(batches[0], 0)
+    flops = fc.get_total_flops()
+    ref = variants[0]
+    med = {v.name: sorted(v.times)[len(v.times) // 2] for v in variants}
     out = {
         "preset": args.preset,
         "model": args.model,
         "batch": args.batch,
         "threads": torch.get_num_threads(),
-        "params": sum(p.numel() for p in model.parameters()),
-        "s_per_step_median": round(s, 4),
-        "frames_per_s": round(args.batch * cfg.seq_len / s, 1),
+        "cpu_fast_bf16": fast_bf16(),
+        "params": sum(p.numel() for p in ref.model.parameters()),
         "gflop_per_step": round(flops / 1e9, 2),
-        "gflop_per_s": round(flops / 1e9 / s, 1),
-        "fraction_of_peak": round(flops / 1e9 / s / PEAK_GFLOPS, 3),
+        "variants": {
+            v.name: {
+                "s_per_step_median": round(med[v.name], 4),
+                "speedup": round(med[ref.name] / med[v.name], 3),
+                "warmup_s": warm[v.name],
+                "frames_per_s": round(args.batch * cfg.seq_len / med[v.name], 1),
+                "gflop_per_s": round(flops / 1e9 / med[v.name], 1),
+                "fraction_of_peak": round(flops / 1e9 / med[v.name] / PEAK_GFLOPS, 3),
+                "loss_max_rel_diff": round(
+                    max(abs(a - b) / abs(b) for a, b in zip(v.losses, ref.losses, strict=True)), 6
+                ),
+            }
+            for v in variants
+        },
     }
     if args.profile:
         with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
-            step()
+            ref.step(batches[0], 0)
         total = sum(e.self_cpu_time_total for e in prof.key_averages())
         top = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)[:12]
         out["profile_self_cpu_share"] = {e.key: round(e.self_cpu_time_total / total, 3) for e in top}

@@ -346,6 +346,17 @@ def train_cmd(
     device: Device = "auto",
     seed: Seed = 0,
     threads: Annotated[int, typer.Option(metavar="N", help="CPU threads (0: one per core).")] = 0,
+    precision: Annotated[
+        str,
+        typer.Option(
+            metavar="auto|fp32|bf16",
+            help="The forward pass's precision (auto: bf16 where the CPU has AMX or AVX-512-BF16, or on a GPU).",
+        ),
+    ] = "auto",
+    compile_step: Annotated[
+        bool,
+        typer.Option("--compile/--no-compile", help="torch.compile the training step (eager if it cannot)."),
+    ] = False,
     eval_every: Annotated[Optional[int], typer.Option(metavar="N", help="Steps between evaluations.")] = None,
     resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last checkpoint.")] = False,
     json_out: JsonOut = None,
@@ -362,7 +373,7 @@ def train_cmd(
         mcfg, tcfg = build_config(
             preset, model, objective, steps=steps, batch_size=batch_size, lr=lr, lr_drop_step=lr_drop_step,
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
-            threads=threads,
+            threads=threads, precision=precision, compile=compile_step,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None
@@ -455,10 +466,22 @@ def transplant_cmd(
         Optional[Path],
         typer.Option(metavar="FILE", help="PushT evaluation: three pairs' donor and transplants (.png)."),
     ] = None,
+    reading: Annotated[
+        str,
+        typer.Option(
+            metavar="mean|active|sample",
+            help="How the donor's latents are read from q(z): its means, the means of its dimensions "
+            "in use (the prior's elsewhere), or a sample.",
+        ),
+    ] = "mean",
     device: Device = "auto",
     json_out: JsonOut = None,
 ) -> None:
     """Transplant the motion of a donor video onto a recipient image (or, with --data, measure it)."""
+    from clasp_cli.model.inference import READINGS
+
+    if reading not in READINGS:
+        raise ClaspError(f"unknown reading {reading!r}: choose one of {', '.join(READINGS)}")
     if dataset not in ("reacher", "pusht"):
         raise ClaspError(f"unknown dataset {dataset!r}: choose reacher or pusht")
     if data is not None:
@@ -471,13 +494,13 @@ def transplant_cmd(
             return
         from clasp_cli.eval.transplant import evaluate_transplant
 
-        emit_json(evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors), json_out)
+        emit_json(evaluate_transplant(data, checkpoint or [None], sequences, plot, device, donors, reading), json_out)
         return
     from clasp_cli.transplant import transplant_files
 
     if donor is None or recipient is None:
         raise ClaspError("give DONOR and RECIPIENT (or --data DIR for the evaluation mode)")
-    emit_json(transplant_files(donor, recipient, one(checkpoint), out, side_by_side, device), json_out)
+    emit_json(transplant_files(donor, recipient, one(checkpoint), out, side_by_side, device, reading), json_out)
 
 
 @app.command("predict")

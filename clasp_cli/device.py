@@ -1,11 +1,13 @@
 """Which torch device a command runs on, and on how many CPU threads."""
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
+from pathlib import Path
 
 import torch
 
 from clasp_cli.errors import ClaspError
+from clasp_cli.model.config import PRECISIONS
 
 
 def resolve_device(name: str) -> torch.device:
@@ -34,3 +36,34 @@ def threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def fast_bf16() -> bool:
+    """Whether this CPU computes bf16 natively (AMX tiles or AVX-512-BF16). Without either, torch
+    emulates bf16 in fp32 and autocast only adds conversions: it must not be chosen there."""
+    probes = [getattr(torch.cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    if all(p is not None for p in probes):
+        return any(p() for p in probes)
+    try:  # an older torch without the probes: the kernel's CPU flags
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_precision(name: str, device: torch.device) -> str:
+    """'auto': bf16 autocast on a GPU with bf16 or a CPU with a fast bf16 path, else fp32."""
+    if name not in PRECISIONS:
+        raise ClaspError(f"unknown precision {name!r}: choose one of {', '.join(PRECISIONS)}")
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if fast_bf16() else "fp32"
+
+
+def autocast(precision: str, device: torch.device) -> AbstractContextManager:
+    """The forward pass's precision: bf16 autocast (weights, optimizer and loss stay fp32), or none."""
+    if precision == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return nullcontext()

@@ -12,6 +12,7 @@ import math
 import os
 import random
 import signal
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -24,7 +25,7 @@ import torch.distributed as dist
 from clasp_cli.data.bair import BairDataset, BairSplit
 from clasp_cli.data.clips import ClipDataset, ClipSplit
 from clasp_cli.data.dataset import ReacherDataset, Split, open_dataset
-from clasp_cli.device import resolve_device
+from clasp_cli.device import autocast, fast_bf16, resolve_device, resolve_precision
 from clasp_cli.errors import ClaspError, Interrupted, checked_numbers
 from clasp_cli.eval.latent import latent_report
 from clasp_cli.eval.prediction import prediction_error
@@ -237,7 +238,8 @@ def train(
             raise ClaspError(
                 f"{last}/config.json: its training configuration is not one this clasp reads ({e})"
             ) from None
-        checked_numbers(list(train_cfg.to_dict().values()), f"{last}/config.json: the training configuration", 0)
+        numbers = [v for v in train_cfg.to_dict().values() if not isinstance(v, (bool, str))]
+        checked_numbers(numbers, f"{last}/config.json: the training configuration", 0)
         action_range = {k: doc["data"][k] for k in ("action_range",) if k in doc["data"]}
         if data is None:
             data, dataset = Path(doc["data"]["root"]), doc["data"].get("dataset", "reacher")
@@ -257,8 +259,12 @@ def train(
     check_data(ds, model_cfg)
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)
+    precision = resolve_precision(train_cfg.precision, dev)
+    if precision == "bf16" and dev.type == "cpu" and not fast_bf16():
+        print("clasp: --precision bf16 on a CPU without AMX or AVX-512-BF16: slower than fp32", file=sys.stderr)
+    train_cfg = replace(train_cfg, precision=precision)
     model = build_model(model_cfg)
-    model = model.to(dev)
+    model = model.to(dev, memory_format=torch.channels_last) if train_cfg.channels_last else model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=train_cfg.lr, betas=(0.9, 0.999))
     sampler = BatchSampler(
         ds.split("train"), model_cfg.seq_len, train_cfg.batch_size, train_cfg.seed, rank, world, train_cfg.labeled
@@ -275,6 +281,7 @@ def train(
         sampler.rng.bit_generator.state = trainer["ranks"][rank]["sampler"]
         _set_rng_state(trainer["ranks"][rank]["rng"])
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    step_fn = torch.compile(net) if train_cfg.compile else net
     test = ds.split("test")
     if len(test) == 0:
         raise ClaspError(f"{data} has no test clips: it needs at least two episodes long enough (one is held out)")
@@ -345,7 +352,17 @@ def train(
             batch, actions = to_tensor(frames, dev), torch.from_numpy(actions).to(dev)
             data_s += time.perf_counter() - t_data
             # forward is the loss, so DDP's hooks run; only the labeled baselines see actions.
-            loss, logs = net(batch, actions if model_cfg.labeled else None)
+            n_cond = random.randint(1, model_cfg.n_cond) if model_cfg.random_cond else model_cfg.n_cond
+            with autocast(precision, dev):
+                try:
+                    loss, logs = step_fn(batch, actions if model_cfg.labeled else None, n_cond)
+                except Exception as e:  # noqa: BLE001 - a compiler that cannot build the step: run it eagerly
+                    if step_fn is net:
+                        raise
+                    print(f"clasp: torch.compile failed ({type(e).__name__}); training eagerly", file=sys.stderr)
+                    step_fn = net
+                    loss, logs = net(batch, actions if model_cfg.labeled else None, n_cond)
+            logs = {k: float(v) for k, v in logs.items()}
             if not math.isfinite(logs["loss"]):
                 raise ClaspError(f"loss became {logs['loss']} at step {step + 1}; the last good checkpoint is {last}")
             for group in opt.param_groups:

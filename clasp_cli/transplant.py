@@ -18,9 +18,16 @@ from clasp_cli.model.store import load
 
 @threads(1)  # small work: one thread (clasp_cli.device.threads)
 def transplant_files(
-    donor: Path, recipient: Path, checkpoint: str | None, out: Path, side_by_side: bool, device: str
+    donor: Path,
+    recipient: Path,
+    checkpoint: str | None,
+    out: Path,
+    side_by_side: bool,
+    device: str,
+    reading: str = "mean",
 ) -> dict:
-    """Transplant a donor video's motion onto a recipient; write the video, return its JSON."""
+    """Transplant a donor video's motion onto a recipient; write the video, return its JSON.
+    `reading`: how the donor's latents are read from q(z) (model.inference.READINGS)."""
     model, path = load(checkpoint, device, "latent")
     size = model.cfg.image_size
     notes: list[str] = []
@@ -28,12 +35,12 @@ def transplant_files(
     if len(d) < 2:
         raise ClaspError(f"donor {donor} has {len(d)} frame; a motion needs at least 2")
     r = fit_size(read_frames(recipient), size, "recipient", notes)
-    result = transplant(model, d[None], r[None])[0]
+    result = transplant(model, d[None], r[None], reading)[0]
     video = np.concatenate([r[-1:], result])  # the recipient's starting frame, then one per donor step
     if side_by_side:
         video = np.concatenate([d, video], axis=2)
     write_video(out, video)
-    doc = {"checkpoint": str(path), "out": str(out), "frames": int(len(video))}
+    doc = {"checkpoint": str(path), "out": str(out), "frames": int(len(video)), "reading": reading}
     method = checkpoint_detector(path)
     if method is not None:
         angles = detect_angles(np.concatenate([r[-1:], result]), method)

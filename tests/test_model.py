@@ -64,7 +64,7 @@ def test_the_loss_is_its_named_terms() -> None:
     x = frames(2, 5)
     torch.manual_seed(3)
     loss, logs = m.loss(x, n_cond=2)
-    want = logs["rec"] + m.cfg.beta_z * logs["kl_z"] + logs["rec_comp"] + m.cfg.beta_nu * logs["kl_nu"]
+    want = float(logs["rec"] + m.cfg.beta_z * logs["kl_z"] + logs["rec_comp"] + m.cfg.beta_nu * logs["kl_nu"])
     assert loss.item() == pytest.approx(want, rel=1e-5)
     assert reconstruction(x, x).item() == 0.0
 
@@ -163,3 +163,35 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ModelConfig.from_dict({"z_dim": 0})
     with pytest.raises(ValueError, match="beta_z"):
         ModelConfig.from_dict({"beta_z": float("nan")})
+
+
+@pytest.mark.parametrize("kind", ["clasp", "supervised"])
+def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str) -> None:
+    """The conditioning transitions are read once (Conditioning.state); every rollout from them
+    must predict what unrolling the whole sequence would."""
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, kind=kind)).eval()
+    cond = frames(1, 3)
+    z_cond = torch.randn(1, 2, 10)
+    latents = torch.randn(4, 3, 10)
+    with torch.no_grad():
+        g = m.encode(cond)[0]
+        full = m.unroll(g.expand(4, -1, -1), torch.cat([z_cond.expand(4, -1, -1), latents], dim=1))[:, 2:]
+        shared, _ = m.rollout_from(m.condition(cond, z_cond), latents)
+    torch.testing.assert_close(shared, full, rtol=1e-5, atol=1e-6)
+
+
+def test_a_cost_of_encodings_scores_the_predicted_encoding_without_decoding() -> None:
+    from clasp_cli.plan.features import Features
+
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY)).eval()
+    state, latents = m.observe(frames(1, 2)), torch.randn(5, 3, 10)
+    decoded = []
+    m.decoder.register_forward_hook(lambda *_: decoded.append(1))
+    phi, decode = m.imagine(state, latents, Features("state", m))
+    assert not decoded  # nothing decoded to score the rollouts
+    torch.testing.assert_close(phi, m.rollout_from(state, latents)[0][:, -1])
+    assert decode(1).shape == (3, 3, 64, 64) and decoded
+    encoder_phi, _ = m.imagine(state, latents, Features("encoder", m))
+    assert encoder_phi.shape == phi.shape and not torch.allclose(encoder_phi, phi)

@@ -1,4 +1,5 @@
 import json
+import math
 import os
 import signal
 import socket
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import TINY, run_cli
+from conftest import TINY, one_line_error, run_cli
 from safetensors.torch import load_file
 
 from clasp_cli.errors import ClaspError
@@ -324,3 +325,39 @@ def test_kill_9_at_any_moment_leaves_a_checkpoint_resume_reads(tiny_plain: Path,
     step = json.loads((out / "last" / "trainer.json").read_text())["step"]
     train(None, out, ModelConfig(), tcfg(), resume=True, show_progress=False, steps_override=step + 2)
     assert json.loads((out / "last" / "trainer.json").read_text())["step"] == step + 2
+
+
+def test_precision_is_resolved_recorded_and_auto_takes_bf16_only_with_a_fast_path(
+    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from clasp_cli import device
+
+    cpu = torch.device("cpu")
+    for amx, avx512_bf16, want in ((False, False, "fp32"), (True, False, "bf16"), (False, True, "bf16")):
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda v=amx: v, raising=False)
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v, raising=False)
+        assert device.resolve_precision("auto", cpu) == want
+    assert device.resolve_precision("fp32", cpu) == "fp32"
+    with pytest.raises(ClaspError, match="unknown precision"):
+        device.resolve_precision("fp16", cpu)
+    train(tiny_plain, tmp_path / "bf16", ModelConfig(**TINY), tcfg(precision="auto"), device="cpu", show_progress=False)
+    doc = json.loads((tmp_path / "bf16" / "last" / "config.json").read_text())
+    assert doc["train"]["precision"] == "bf16"  # what auto resolved to (the fast path faked above)
+    lines = [json.loads(line) for line in (tmp_path / "bf16" / "metrics.jsonl").read_text().splitlines()]
+    assert all(math.isfinite(r["loss"]) for r in lines)
+    one_line_error(
+        run_cli("train", "--data", tiny_plain, "--out", tmp_path / "bad", "--precision", "fp8"),
+        "unknown precision 'fp8'",
+    )
+
+
+def test_a_step_the_compiler_cannot_build_trains_eagerly(
+    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    def broken(*_a, **_k):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setattr(torch, "compile", lambda net: broken)
+    train(tiny_plain, tmp_path / "run", ModelConfig(**TINY), tcfg(compile=True), device="cpu", show_progress=False)
+    assert json.loads((tmp_path / "run" / "last" / "config.json").read_text())["step"] == 4
+    assert "torch.compile failed (RuntimeError); training eagerly" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.eval.angle import detect_angles, detector_for, error_report
 from clasp_cli.eval.latent import latent_report
 from clasp_cli.eval.plots import pca_figure
+from clasp_cli.eval.probes import action_probes
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.inference import transplant
 from clasp_cli.model.store import check_size, checkpoint_name, load
@@ -25,13 +26,14 @@ def transplant_eval(
     seed: int = 0,
     method: str | None = None,
     donor_split: Split | None = None,
+    reading: str = "mean",
 ) -> dict:
     """Mean absolute angle error of transplants between different sequences of `split` (or from
     donors of `donor_split`, e.g. the training arms, onto recipients of `split`).
 
     Target angle of output frame t: the recipient's true start angle plus the donor's true
     rotations up to t; the output's angle is read by the angle detector (`method`, default the
-    split's own).
+    split's own). `reading`: how the donor's latents are read from q(z) (model.inference.READINGS).
     """
     src = split if donor_split is None else donor_split
     steps = min(steps, split.frames.shape[1] - 1, src.frames.shape[1] - 1)
@@ -46,7 +48,7 @@ def transplant_eval(
     for lo in range(0, n, 50):
         d, r = donors[lo : lo + 50], recipients[lo : lo + 50]
         donor_frames = np.stack([src.frames[i, : steps + 1] for i in d])
-        outs.append(transplant(model, donor_frames, np.stack([split.frames[i, :1] for i in r])))
+        outs.append(transplant(model, donor_frames, np.stack([split.frames[i, :1] for i in r]), reading))
     out = np.concatenate(outs)
     lengths = np.repeat(split.arm_length_px()[recipients], steps)
     method = method or detector_for(split.variant)
@@ -56,10 +58,17 @@ def transplant_eval(
 
 
 def evaluate_transplant(
-    data: Path, checkpoints: list[str | None], n: int, plot: Path | None, device: str, donors: str = "test"
+    data: Path,
+    checkpoints: list[str | None],
+    n: int,
+    plot: Path | None,
+    device: str,
+    donors: str = "test",
+    reading: str = "mean",
 ) -> dict:
-    """Latent structure and transplant error on a dataset's test split, per checkpoint.
-    `donors` 'train': the motion comes from training sequences (other arm shapes, backgrounds)."""
+    """Latent structure, the field's probes, composability and transplant error on a dataset's test
+    split, per checkpoint. `donors` 'train': the motion comes from training sequences (other arm
+    shapes, backgrounds); `reading`: how the donors' latents are read from q(z)."""
     ds = ReacherDataset(data)
     test = ds.split("test")
     donor_split = ds.split(donors) if donors != "test" else None
@@ -70,9 +79,15 @@ def evaluate_transplant(
         model, path = load(spec, device, "latent")
         check_size(ds.image_size, model, path)
         rep, pcs, u = latent_report(model, test, n=1000)
-        tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1), donor_split=donor_split)
+        tr = transplant_eval(model, test, n=n, steps=min(10, ds.seq_len - 1), donor_split=donor_split, reading=reading)
         name = checkpoint_name(path)
-        results[name] = {"checkpoint": str(path), "kind": model.cfg.kind, "latent": rep, "transplant": tr}
+        results[name] = {
+            "checkpoint": str(path),
+            "kind": model.cfg.kind,
+            "latent": rep,
+            **action_probes(model, test),
+            "transplant": tr,
+        }
         panels.append((f"{name}: PC1 {rep['pca_var_ratio'][0]:.0%} var, |r| with u {rep['pc1_pearson_u']:.2f}", pcs, u))
     if plot is not None:
         lo, hi = ds.manifest["action_range_deg"]
@@ -81,6 +96,7 @@ def evaluate_transplant(
         "data": str(data),
         "split": "test",
         "donors": donors,
+        "reading": reading,
         "detector": detector_for(test.variant),
         "sequences": n,
         "models": results,

@@ -8,7 +8,6 @@ the transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-
 
 from __future__ import annotations
 
-import random
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -16,7 +15,7 @@ import torch
 from torch import nn
 
 from clasp_cli.model.config import ModelConfig
-from clasp_cli.model.interface import WorldModel
+from clasp_cli.model.interface import WorldModel, detached
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -30,11 +29,14 @@ from clasp_cli.model.networks import (
 
 
 class Conditioning(NamedTuple):
-    """Encoded conditioning frames: g (B, K, g_dim), skip features, latents between them (B, K-1, z)."""
+    """Encoded conditioning frames: g (B, K, g_dim), skip features, latents between them (B, K-1, z),
+    and the generator's state after reading them (None for one frame: the zero state), so that
+    every rollout from them starts at the last frame."""
 
     g: torch.Tensor
     skips: list[torch.Tensor] | None
     latents: torch.Tensor
+    state: list[tuple[torch.Tensor, torch.Tensor]] | None
 
 
 class CLASP(WorldModel):
@@ -90,8 +92,14 @@ class CLASP(WorldModel):
         its own previous output: predictions are never re-encoded. The supervised model's latents
         are action embeddings, which also transform the LSTM's output. Returns (B, N, g_dim).
         """
+        return self._unroll(g_cond, latents, indicator)[0]
+
+    def _unroll(
+        self, g_cond: torch.Tensor, latents: torch.Tensor, indicator: float = 0.0, state: list | None = None
+    ) -> tuple[torch.Tensor, list]:
+        """`unroll` from a generator state (None: zeros); also returns the state it ends in."""
         b, k = g_cond.shape[:2]
-        state = self.generator.init_state(b, latents.device)
+        state = state or self.generator.init_state(b, latents.device)
         flag = latents.new_full((b, 1), indicator)
         out, prev = [], None
         for t in range(latents.shape[1]):
@@ -100,7 +108,7 @@ class CLASP(WorldModel):
             if self.cfg.supervised:
                 prev = self.transform(prev, latents[:, t])
             out.append(prev)
-        return torch.stack(out, dim=1)
+        return torch.stack(out, dim=1), state
 
     def composition_targets(self, n_frames: int) -> list[int]:
         """The frames L_comp reconstructs: jC for j = 1, 2, ... within the sequence, each decoded
@@ -149,32 +157,31 @@ class CLASP(WorldModel):
 
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The training objective; returns (loss, logs). The supervised model needs the actions
         (B, T-1) and has only its reconstruction term."""
         cfg = self.cfg
-        if n_cond is None:
-            n_cond = random.randint(1, cfg.n_cond) if (cfg.random_cond and self.training) else cfg.n_cond
+        n_cond = n_cond or cfg.n_cond  # training draws it per batch (random_cond)
         g, skips = self.encode(frames)
         if cfg.supervised:
             if actions is None:
                 raise ValueError("the supervised model trains on action labels")
             x_hat = self.decode(self.unroll(g[:, :n_cond], self.embed_actions(actions)), skips)
             rec = reconstruction(x_hat, frames[:, 1:])
-            logs = {"rec": rec.item(), "kl_z": 0.0, "mse_px": (2 * rec / frames[0, 0].numel()).item()}
-            return rec, {**logs, "loss": rec.item()}
+            logs = {"rec": rec, "kl_z": torch.zeros(()), "mse_px": 2 * rec / frames[0, 0].numel()}
+            return rec, detached({**logs, "loss": rec})
         mu, logvar = self.infer(g)
         z = sample(mu, logvar)
         rec = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
         loss = rec + cfg.beta_z * kl_z
-        logs = {"rec": rec.item(), "kl_z": kl_z.item(), "mse_px": (2 * rec / frames[0, 0].numel()).item()}
+        logs = {"rec": rec, "kl_z": kl_z, "mse_px": 2 * rec / frames[0, 0].numel()}
         if self.composition_targets(frames.shape[1]):
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
             loss = loss + rec_comp + cfg.beta_nu * kl_nu
-            logs.update(rec_comp=rec_comp.item(), kl_nu=kl_nu.item())
-        logs["loss"] = loss.item()
-        return loss, logs
+            logs.update(rec_comp=rec_comp, kl_nu=kl_nu)
+        logs["loss"] = loss
+        return loss, detached(logs)
 
     # --- inference ----------------------------------------------------------------------------
 
@@ -210,7 +217,10 @@ class CLASP(WorldModel):
             raise ValueError("the supervised model needs the actions between its conditioning frames")
         else:
             z = self.infer(g)[0]
-        return Conditioning(g, skips, z)
+        # The transitions between the conditioning frames are the same for every rollout from
+        # them: read once here (a plan's 40 rollouts then run only their own steps).
+        state = self._unroll(g[:, :-1], z)[1] if z.shape[1] else None
+        return Conditioning(g, skips, z, state)
 
     # --- planning: the interface the CEM planner drives (ForwardInverse has the same two) ------
 
@@ -224,14 +234,18 @@ class CLASP(WorldModel):
         self, state: Conditioning, latents: torch.Tensor, features: nn.Module
     ) -> tuple[torch.Tensor, Callable[[int], torch.Tensor]]:
         """M rollouts (latents (M, K, z_dim)) from one observation: the cost features of each last
-        predicted frame (M, D), and a function that decodes rollout i's frames (K, 3, S, S)."""
+        predicted frame (M, D), or its predicted encoding for a cost of encodings, and a function
+        that decodes rollout i's frames (K, 3, S, S)."""
         g, skips = self.rollout_from(state, latents)
-        last = self.decode(g[:, -1:], skips)[:, 0]  # only the last frame is scored
+        if getattr(features, "of_encodings", False):
+            phi = g[:, -1]
+        else:
+            phi = features(self.decode(g[:, -1:], skips)[:, 0])  # only the last frame is scored
 
         def frames(i: int) -> torch.Tensor:
             return self.decode(g[i : i + 1], None if skips is None else [f[i : i + 1] for f in skips])[0]
 
-        return features(last), frames
+        return phi, frames
 
     @torch.no_grad()
     def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
@@ -239,11 +253,9 @@ class CLASP(WorldModel):
         and the skip features to decode them with. Conditioning of batch 1 is shared by all B
         latent sequences (the planner's M rollouts)."""
         b = latents.shape[0]
-        g, skips, z = c.g.expand(b, -1, -1), c.skips, c.latents.expand(b, -1, -1)
-        if skips is not None:
-            skips = [f.expand(b, *f.shape[1:]) for f in skips]
-        g_pred = self.unroll(g, torch.cat([z, latents], dim=1))
-        return g_pred[:, c.g.shape[1] - 1 :], skips
+        skips = None if c.skips is None else [f.expand(b, *f.shape[1:]) for f in c.skips]
+        state = None if c.state is None else [(h.expand(b, -1), s.expand(b, -1)) for h, s in c.state]
+        return self._unroll(c.g[:, -1:].expand(b, -1, -1), latents, state=state)[0], skips
 
 
 def reconstruction(x_hat: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

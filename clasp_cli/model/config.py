@@ -154,6 +154,11 @@ class TrainConfig:
     checkpoint_every: int = 250
     grad_clip: float = 100.0
     threads: int = 0  # 0: torch's default, one per core (training is large work)
+    # auto: bf16 autocast where the CPU computes bf16 natively (AMX, AVX-512-BF16) or on a GPU, fp32
+    # elsewhere; a run's config.json records the precision it resolved to.
+    precision: str = "auto"
+    channels_last: bool = True  # the convolutions' memory layout: 1.08× a step on AVX2 (docs/benchmarks.md)
+    compile: bool = False  # torch.compile the training step (falls back to eager where it cannot)
     labeled: int = 0  # labeled models: train on the first N training sequences only (0: all)
 
     def to_dict(self) -> dict:
@@ -181,6 +186,7 @@ OBJECTIVES: dict[str, dict] = {
     "clasp": {},
     "paper": {"beta_z": 1e-2, "comp_indicator": True, "teacher_posterior": False},
 }
+PRECISIONS = ("auto", "fp32", "bf16")
 _TRAIN_FIELDS = {f.name for f in fields(TrainConfig)}
 _MODEL_FIELDS = {f.name for f in fields(ModelConfig)}
 
@@ -198,6 +204,8 @@ def build_config(
         if value not in known:
             raise ValueError(f"unknown {what} {value!r}: choose one of {', '.join(known)}")
     given = {k: v for k, v in overrides.items() if v is not None}
+    if given.get("precision", "auto") not in PRECISIONS:
+        raise ValueError(f"unknown precision {given['precision']!r}: choose one of {', '.join(PRECISIONS)}")
     unknown = set(given) - _TRAIN_FIELDS - _MODEL_FIELDS
     if unknown:
         raise ValueError(f"unknown configuration fields: {sorted(unknown)}")

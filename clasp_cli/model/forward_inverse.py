@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from clasp_cli.model.config import ModelConfig
-from clasp_cli.model.interface import WorldModel
+from clasp_cli.model.interface import WorldModel, detached
 from clasp_cli.model.networks import Encoder, mlp
 
 
@@ -43,7 +43,7 @@ class ForwardInverse(WorldModel):
 
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """L_inverse (actions in units of the action scale) + λ·L_forward over every frame pair."""
         if actions is None:
             raise ValueError("the forward/inverse model trains on action labels")
@@ -52,13 +52,8 @@ class ForwardInverse(WorldModel):
         inv = ((u_hat - actions) / self.cfg.action_scale).pow(2).mean()
         fwd = (self.step(phi[:, :-1], actions) - phi[:, 1:]).pow(2).sum(-1).mean()
         loss = inv + self.cfg.forward_weight * fwd
-        logs = {
-            "rec": fwd.item(),
-            "kl_z": 0.0,
-            "inverse_err_deg": (u_hat - actions).abs().mean().item(),
-            "loss": loss.item(),
-        }
-        return loss, logs
+        logs = {"rec": fwd, "kl_z": torch.zeros(()), "inverse_err_deg": (u_hat - actions).abs().mean(), "loss": loss}
+        return loss, detached(logs)
 
     # --- planning: the interface the CEM planner drives (as CLASP's) ------------------------------
 

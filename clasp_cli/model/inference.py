@@ -19,15 +19,40 @@ def _device(model: torch.nn.Module) -> torch.device:
     return next(model.parameters()).device
 
 
+# How a motion is read from q(z) (docs/results.md, what z carries): `mean` its means; `active` its
+# means where the posterior is narrower than ACTIVE_STD and the prior's mean (0) where it is about
+# as wide as the prior (an unused dimension, whose mean still moves with the pose); `sample` one
+# draw, what the generator was trained on.
+READINGS = ("mean", "active", "sample")
+ACTIVE_STD = 0.5
+
+
 @torch.no_grad()
-def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray) -> np.ndarray:
+def read_latents(model: CLASP, frames: torch.Tensor, reading: str = "mean", seed: int = 0) -> torch.Tensor:
+    """The latents (B, T-1, z_dim) of every consecutive pair of frames (B, T, 3, S, S), read from
+    q(z) as `reading` says."""
+    if reading not in READINGS:
+        raise ClaspError(f"unknown reading {reading!r}: choose one of {', '.join(READINGS)}")
+    mu, logvar = model.infer(model.encode(frames)[0])
+    std = (0.5 * logvar).exp()
+    if reading == "active":
+        return torch.where(std < ACTIVE_STD, mu, torch.zeros_like(mu))
+    if reading == "sample":
+        eps = torch.randn(mu.shape, generator=torch.Generator().manual_seed(seed)).to(mu.device)
+        return mu + eps * std
+    return mu
+
+
+@torch.no_grad()
+def transplant(model: CLASP, donor: np.ndarray, recipient: np.ndarray, reading: str = "mean") -> np.ndarray:
     """Donor (B, T, S, S, 3) and recipient (B, K, S, S, 3) → (B, T-1, S, S, 3).
 
-    z is the posterior mean of each consecutive donor pair; the rollout starts from the
-    recipient's frames (the last one is the starting state) and never sees a donor frame.
+    z is read from the posterior of each consecutive donor pair (`reading`: READINGS); the rollout
+    starts from the recipient's frames (the last one is the starting state) and never sees a donor
+    frame.
     """
     device = _device(model)
-    z = model.posterior_means(to_tensor(donor, device))
+    z = read_latents(model, to_tensor(donor, device), reading)
     return to_frames(model.generate(to_tensor(recipient, device), z))
 
 

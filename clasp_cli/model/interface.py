@@ -13,9 +13,9 @@ class WorldModel(nn.Module):
 
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The training objective on frames (B, T, 3, S, S) (and actions (B, T-1) for the labeled
-        models): the loss and its parts as floats."""
+        models): the loss and its parts as detached 0-d tensors."""
         raise NotImplementedError
 
     def observe(self, frames: torch.Tensor, cond_latents: torch.Tensor | None = None) -> object:
@@ -28,7 +28,13 @@ class WorldModel(nn.Module):
         raise NotImplementedError
 
     def forward(
-        self, frames: torch.Tensor, actions: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+        self, frames: torch.Tensor, actions: torch.Tensor | None = None, n_cond: int | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The training loss."""
-        return self.loss(frames, actions=actions)
+        return self.loss(frames, n_cond, actions)
+
+
+def detached(logs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A loss's parts for the log, as 0-d tensors: the training loop reads them as floats after the
+    step, so that the step itself has no host sync (and compiles as one graph)."""
+    return {k: v.detach() for k, v in logs.items()}

@@ -1,7 +1,9 @@
 """Feature extractors for the servoing cost: the cosine distance between the features of a
 predicted frame and of the goal (paper App. C uses VGG16).
 
-- `encoder`: the video model's own encoder CNN_e (ships with every checkpoint);
+- `state`: the generator's prediction of the last frame's encoding, against the goal's encoding by
+  CNN_e: nothing is decoded or re-encoded, so a plan costs the generator's steps only;
+- `encoder`: the video model's own encoder CNN_e on the decoded last frame (ships with every checkpoint);
 - `pixels`: the frame itself, centred on the mean grey;
 - `vgg16:PATH`: VGG16's convolutional features from a weights file the user supplies
   (torchvision's layout, `features.N.weight`; .pth or .safetensors), built without torchvision;
@@ -71,17 +73,22 @@ class Features(nn.Module):
         super().__init__()
         self.kind = kind
         self.lost = model.cfg.image_size  # the agent cost of a frame that lost it
-        if kind == "encoder":
+        if kind in ("encoder", "state"):
             self.net = model.encoder
         elif kind.startswith("vgg16:"):
             self.net = load_vgg16(Path(kind.split(":", 1)[1]))
             self.register_buffer("mean", torch.tensor(IMAGENET_MEAN)[:, None, None])
             self.register_buffer("std", torch.tensor(IMAGENET_STD)[:, None, None])
         elif kind not in ("pixels", "agent"):
-            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent or vgg16:PATH")
+            raise ClaspError(f"unknown cost {kind!r}: choose state, encoder, pixels, agent or vgg16:PATH")
+
+    @property
+    def of_encodings(self) -> bool:
+        """Whether the cost reads predicted encodings directly (no frame decoded for it)."""
+        return self.kind == "state"
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.kind == "encoder":
+        if self.kind in ("encoder", "state"):
             return self.net(x)[0]
         if self.kind == "pixels":
             return (x - 0.5).flatten(1)
