@@ -179,19 +179,3 @@ def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str) ->
         full = m.unroll(g.expand(4, -1, -1), torch.cat([z_cond.expand(4, -1, -1), latents], dim=1))[:, 2:]
         shared, _ = m.rollout_from(m.condition(cond, z_cond), latents)
     torch.testing.assert_close(shared, full, rtol=1e-5, atol=1e-6)
-
-
-def test_a_cost_of_encodings_scores_the_predicted_encoding_without_decoding() -> None:
-    from clasp_cli.plan.features import Features
-
-    torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY)).eval()
-    state, latents = m.observe(frames(1, 2)), torch.randn(5, 3, 10)
-    decoded = []
-    m.decoder.register_forward_hook(lambda *_: decoded.append(1))
-    phi, decode = m.imagine(state, latents, Features("state", m))
-    assert not decoded  # nothing decoded to score the rollouts
-    torch.testing.assert_close(phi, m.rollout_from(state, latents)[0][:, -1])
-    assert decode(1).shape == (3, 3, 64, 64) and decoded
-    encoder_phi, _ = m.imagine(state, latents, Features("encoder", m))
-    assert encoder_phi.shape == phi.shape and not torch.allclose(encoder_phi, phi)

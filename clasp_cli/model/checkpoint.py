@@ -136,7 +136,8 @@ def load_model(path: Path, device: str | torch.device = "cpu") -> tuple[CLASP | 
     except (ValueError, TypeError, KeyError) as e:
         raise ClaspError(f"checkpoint {path} has a config this clasp cannot build ({e})") from None
     load_weights(model, path)
-    return model.to(device).eval(), doc
+    # The convolutions' faster memory layout (docs/benchmarks.md); the weights' values are unchanged.
+    return model.to(device, memory_format=torch.channels_last).eval(), doc
 
 
 def load_trainer_state(path: Path, optimizer: torch.optim.Optimizer) -> dict:

@@ -234,13 +234,13 @@ class CLASP(WorldModel):
         self, state: Conditioning, latents: torch.Tensor, features: nn.Module
     ) -> tuple[torch.Tensor, Callable[[int], torch.Tensor]]:
         """M rollouts (latents (M, K, z_dim)) from one observation: the cost features of each last
-        predicted frame (M, D), or its predicted encoding for a cost of encodings, and a function
-        that decodes rollout i's frames (K, 3, S, S)."""
+        predicted frame (M, D), and a function that decodes rollout i's frames (K, 3, S, S).
+
+        The frame is decoded and its features taken: the generator's own output is trained only
+        through the decoder, not to match the encoder's, and scoring it against the goal's encoding
+        directly failed (docs/benchmarks.md)."""
         g, skips = self.rollout_from(state, latents)
-        if getattr(features, "of_encodings", False):
-            phi = g[:, -1]
-        else:
-            phi = features(self.decode(g[:, -1:], skips)[:, 0])  # only the last frame is scored
+        phi = features(self.decode(g[:, -1:], skips)[:, 0])  # only the last frame is scored
 
         def frames(i: int) -> torch.Tensor:
             return self.decode(g[i : i + 1], None if skips is None else [f[i : i + 1] for f in skips])[0]

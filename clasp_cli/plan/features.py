@@ -1,8 +1,6 @@
 """Feature extractors for the servoing cost: the cosine distance between the features of a
 predicted frame and of the goal (paper App. C uses VGG16).
 
-- `state`: the generator's prediction of the last frame's encoding, against the goal's encoding by
-  CNN_e: nothing is decoded or re-encoded, so a plan costs the generator's steps only;
 - `encoder`: the video model's own encoder CNN_e on the decoded last frame (ships with every checkpoint);
 - `pixels`: the frame itself, centred on the mean grey;
 - `vgg16:PATH`: VGG16's convolutional features from a weights file the user supplies
@@ -73,22 +71,17 @@ class Features(nn.Module):
         super().__init__()
         self.kind = kind
         self.lost = model.cfg.image_size  # the agent cost of a frame that lost it
-        if kind in ("encoder", "state"):
+        if kind == "encoder":
             self.net = model.encoder
         elif kind.startswith("vgg16:"):
             self.net = load_vgg16(Path(kind.split(":", 1)[1]))
             self.register_buffer("mean", torch.tensor(IMAGENET_MEAN)[:, None, None])
             self.register_buffer("std", torch.tensor(IMAGENET_STD)[:, None, None])
         elif kind not in ("pixels", "agent"):
-            raise ClaspError(f"unknown cost {kind!r}: choose state, encoder, pixels, agent or vgg16:PATH")
-
-    @property
-    def of_encodings(self) -> bool:
-        """Whether the cost reads predicted encodings directly (no frame decoded for it)."""
-        return self.kind == "state"
+            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent or vgg16:PATH")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.kind in ("encoder", "state"):
+        if self.kind == "encoder":
             return self.net(x)[0]
         if self.kind == "pixels":
             return (x - 0.5).flatten(1)
