@@ -1,18 +1,20 @@
 """Every reacher figure of the paper (Fig. 3, Tables 1-4) for runs of several seeds, as mean ± std.
 
-python scripts/seeds.py --data DATA --run clasp=RUN --run clasp=RUN2 ... --run baseline=RUN \
-    [--labels 100,1000,10000] [--pairs 200] [--sequences 1000] [--episodes 200] --out FILE.json
+python scripts/seeds.py --data DATA --run clasp=RUN --run clasp=RUN2 ... --run baseline=CKPT \
+    --work DIR [--labels 100,1000,10000] [--pairs 200] [--sequences 1000] [--episodes 200] --out FILE.json
 
-Each run folder gets its maps fitted into new folders beside its checkpoint (RUN/map-N: model and
-map, `clasp fit-map --out`), then is measured with the same commands as the packaged checkpoints:
-`clasp transplant --data` (Fig. 3, the probes, composability), `clasp predict --data` (Tables 1, 3)
-and `clasp servo --episodes` (Tables 2, 4), once per label count. A run already measured (its
-RUN/seed-metrics.json) is read, not measured again. Writes every run's numbers and, per model,
-mean ± std over its seeds, and prints the markdown table.
+RUN is a run folder (its last/ is measured) or a checkpoint folder. Each gets its maps fitted into
+new folders under DIR (`clasp fit-map --out`: nothing is written beside the checkpoint), then is
+measured with the same commands as the packaged checkpoints: `clasp transplant --data` (Fig. 3, the
+probes, composability), `clasp predict --data` (Tables 1, 3) and `clasp servo --episodes` (Tables 2,
+4), once per label count. A run already measured (DIR/KIND-I/seed-metrics.json) is read, not
+measured again. Writes every run's numbers and, per model, mean ± std over its seeds, and prints the
+markdown table.
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -21,26 +23,31 @@ import numpy as np
 
 
 def clasp(*args: str) -> dict:
+    # One thread: the measurements run beside training runs, where torch's spinning threads would
+    # cost several times their work (docs/benchmarks.md, threads).
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "clasp_cli.cli", *args]
-    return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+    return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout)
 
 
 def row(doc: dict, name: str) -> dict:
     return next(r for r in doc["rows"] if r["row"] == name)
 
 
-def measure(run: Path, data: Path, labels: list[int], pairs: int, sequences: int, episodes: int) -> dict:
-    """Fig. 3 and Tables 1-4 of one run folder."""
-    done = run / "seed-metrics.json"
+def measure(run: Path, work: Path, data: Path, labels: list[int], pairs: int, sequences: int, episodes: int) -> dict:
+    """Fig. 3 and Tables 1-4 of one run (or checkpoint) folder; its maps and numbers go to `work`."""
+    done = work / "seed-metrics.json"
     if done.is_file():
         return json.loads(done.read_text())
-    config = json.loads((run / "last" / "config.json").read_text())
-    out: dict = {"run": str(run), "seed": config["train"]["seed"], "steps": config["step"]}
+    work.mkdir(parents=True, exist_ok=True)
+    src = run / "last" if (run / "last").is_dir() else run
+    config = json.loads((src / "config.json").read_text())
+    steps = config.get("step") or json.loads((src / "metrics.json").read_text())["steps"]
+    out: dict = {"run": str(run), "seed": config["train"]["seed"], "steps": steps}
     for n in labels:
-        ckpt = run / f"map-{n}"
+        ckpt = work / f"map-{n}"
         if not (ckpt / "map.json").is_file():
-            clasp("fit-map", "--checkpoint", str(run / "last"), "--data", str(data), "--labeled", str(n),
-                  "--out", str(ckpt))  # fmt: skip
+            clasp("fit-map", "--checkpoint", str(src), "--data", str(data), "--labeled", str(n), "--out", str(ckpt))
         name = ckpt.name
         if n == labels[0]:
             tr = clasp("transplant", "--data", str(data), "--sequences", str(pairs), "--checkpoint", str(ckpt))
@@ -102,13 +109,15 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--sequences", type=int, default=1000)
     ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--work", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     labels = [int(n) for n in args.labels.split(",")]
     runs: dict[str, list[dict]] = {}
     for spec in args.run:
         kind, run = spec.split("=", 1)
-        m = measure(Path(run), args.data, labels, args.pairs, args.sequences, args.episodes)
+        work = args.work / f"{kind}-{len(runs.get(kind, []))}"
+        m = measure(Path(run), work, args.data, labels, args.pairs, args.sequences, args.episodes)
         runs.setdefault(kind, []).append(m)
         print(f"{kind} seed {m['seed']}: transplant {m['transplant']['mean']}", file=sys.stderr)
     table = summary(runs, labels)
