@@ -322,7 +322,7 @@ def train_cmd(
         Optional[int], typer.Option(metavar="N", help="Labeled baselines: train on the first N sequences only.")
     ] = None,
     preset: Annotated[
-        str, typer.Option(metavar="cpu|paper|paper-bair", help="Sizes and schedule: cpu (2 cores, ~23 min) or GPU.")
+        str, typer.Option(metavar="cpu|paper|paper-bair", help="Sizes and schedule: cpu (2 cores, ~16 min) or GPU.")
     ] = "cpu",
     objective: Annotated[
         str, typer.Option(metavar="clasp|paper", help="clasp (shipped) or the paper's weights (docs/experiments.md).")

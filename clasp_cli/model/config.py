@@ -142,10 +142,12 @@ def _upgrade(d: dict) -> dict:
 class TrainConfig:
     """How a model is trained."""
 
-    steps: int = 4700
+    # 3,200 steps, the drop at 2,000: every reacher bar on three seeds in ~16 minutes on 2 cores, where
+    # the drop at 3,500 of 4,700 took 23 and 2,800 missed a bar on one seed (docs/benchmarks.md).
+    steps: int = 3200
     batch_size: int = 16
     lr: float = 5e-4
-    lr_drop_step: int = 3500  # from this step on the learning rate is lr × lr_drop_factor (0: never)
+    lr_drop_step: int = 2000  # from this step on the learning rate is lr × lr_drop_factor (0: never)
     lr_drop_factor: float = 0.2
     seed: int = 0
     log_every: int = 25
