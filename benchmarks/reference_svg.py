@@ -5,8 +5,9 @@ python benchmarks/reference_svg.py --svg DIR [--steps 6] [--threads 0] [--batch 
 DIR is a checkout of the public SVG code (Denton & Fergus 2018: train_svg_lp.py, utils.py,
 models/). Its training script runs as it is but for the device: `.cuda()` is made a no-op and its
 CUDA tensor type the CPU's, its dataset is replaced by random videos of the same shape (its
-loaders need the real data), and the imports only its plotting and metrics use (sklearn, skimage,
-scipy, matplotlib, torchvision, imageio, progressbar) are stubbed where they are not installed. Its
+loaders need the real data), its progress bar is one that stops it, and the imports only its
+plotting and metrics use (sklearn, skimage, scipy, matplotlib, torchvision, imageio) are stubbed
+where they are not installed. Its
 sizes are set to the paper preset's: DCGAN 64×64 encoder and decoder, g 128, z 10, LSTMs 2×256,
 5 + 10 frames, batch 16. The script stops at its first training step; from there its own
 `train(x)` is timed, step by step, against this project's paper-preset step in fp32 (the layout
@@ -101,7 +102,7 @@ def reference_step(svg: Path, batch: int, seq: int) -> dict:
             raise _Ready
 
     progressbar.ProgressBar = Bar
-    sys.modules.setdefault("progressbar", progressbar)
+    sys.modules["progressbar"] = progressbar  # always ours: it is what stops the script at its first step
     # The device: the reference moves everything to CUDA.
     torch.nn.Module.cuda = lambda self, *a, **k: self
     torch.Tensor.cuda = lambda self, *a, **k: self
@@ -110,11 +111,11 @@ def reference_step(svg: Path, batch: int, seq: int) -> dict:
     import utils  # the reference's
 
     utils.load_dataset = lambda opt, sequential=None: (_Videos(64, seq, 64), _Videos(64, seq, 64))
-    log_dir = tempfile.mkdtemp(prefix="svg-ref-")
+    log_dir = tempfile.TemporaryDirectory(prefix="svg-ref-")  # its log folders, removed with it
     sys.argv = [
         "train_svg_lp.py", "--model", "dcgan", "--dataset", "bair", "--image_width", "64", "--channels", "3",
         "--batch_size", str(batch), "--g_dim", "128", "--z_dim", "10", "--rnn_size", "256", "--rnn_layers", "2",
-        "--n_past", "5", "--n_future", str(seq - 5), "--data_threads", "0", "--lr", "2e-4", "--log_dir", log_dir,
+        "--n_past", "5", "--n_future", str(seq - 5), "--data_threads", "0", "--lr", "2e-4", "--log_dir", log_dir.name,
     ]  # fmt: skip
     ns: dict = {"__name__": "__main__", "__file__": str(svg / "train_svg_lp.py")}
     stdout, sys.stdout = sys.stdout, open(os.devnull, "w")  # its option printout
@@ -125,6 +126,7 @@ def reference_step(svg: Path, batch: int, seq: int) -> dict:
     finally:
         sys.stdout.close()
         sys.stdout = stdout
+    ns["_log_dir"] = log_dir  # kept alive while the namespace is
     return ns
 
 
