@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 import torch
+from profiling import self_cpu_shares  # benchmarks/, beside this script
 
 from clasp_cli.model.store import load_predictor
 from clasp_cli.plan.cem import CEMConfig, Planner
@@ -51,11 +52,7 @@ def main() -> None:
         "ms_per_horizon_median": {h: round(float(np.median(v)), 2) for h, v in per_horizon.items()},
     }
     if args.profile:
-        with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
-            planner.plan(observed, goal, cfg.horizon)
-        total = sum(e.self_cpu_time_total for e in prof.key_averages())
-        top = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)[:12]
-        out["profile_self_cpu_share"] = {e.key: round(e.self_cpu_time_total / total, 3) for e in top}
+        out["profile_self_cpu_share"] = self_cpu_shares(lambda: planner.plan(observed, goal, cfg.horizon))
     print(json.dumps(out, indent=2))
 
 

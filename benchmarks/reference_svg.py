@@ -27,11 +27,9 @@ from pathlib import Path
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
+from train_step import Variant  # benchmarks/, beside this script
 
-sys.path.insert(0, str(Path(__file__).parent))
-from train_step import Variant  # noqa: E402
-
-from clasp_cli.model.config import build_config  # noqa: E402
+from clasp_cli.model.config import build_config
 
 STUBBED = ("sklearn", "skimage", "scipy", "matplotlib", "torchvision", "imageio")
 

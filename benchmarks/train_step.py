@@ -16,6 +16,7 @@ import json
 import time
 
 import torch
+from profiling import self_cpu_shares  # benchmarks/, beside this script
 from torch.utils.flop_counter import FlopCounterMode
 
 from clasp_cli.device import autocast, fast_bf16
@@ -112,11 +113,7 @@ def main() -> None:
         },
     }
     if args.profile:
-        with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
-            ref.step(batches[0], 0)
-        total = sum(e.self_cpu_time_total for e in prof.key_averages())
-        top = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)[:12]
-        out["profile_self_cpu_share"] = {e.key: round(e.self_cpu_time_total / total, 3) for e in top}
+        out["profile_self_cpu_share"] = self_cpu_shares(lambda: ref.step(batches[0], 0))
     print(json.dumps(out, indent=2))
 
 
