@@ -72,7 +72,8 @@ class Limit:
 
 
 # The string choices, as types typer checks (a test holds them to the library's own lists).
-GenDatasetChoice = Literal["reacher", "pusht", "bair"]
+GenDatasetChoice = Literal["reacher", "pusht", "dmc", "bair"]
+DMCTaskChoice = Literal["reacher-easy"]
 VariantChoice = Literal["plain", "backgrounds", "agents"]
 CodecChoice = Literal["av1", "h264"]
 TrainDatasetChoice = Literal["reacher", "bair", "lerobot", "videos"]
@@ -83,8 +84,8 @@ OutputChoice = Literal["draw", "move"]
 PrecisionChoice = Literal["auto", "fp32", "bf16"]
 SplitChoice = Literal["test", "train"]
 ReadingChoice = Literal["mean", "active", "sample"]
-WorldChoice = Literal["reacher", "pusht"]
-PredictDatasetChoice = Literal["reacher", "pusht", "bair"]
+WorldChoice = Literal["reacher", "pusht", "dmc"]
+PredictDatasetChoice = Literal["reacher", "pusht", "dmc", "bair"]
 InitChoice = Literal["posterior", "prior"]
 MethodChoice = Literal["edges", "color"]
 
@@ -102,6 +103,7 @@ LIMITS: dict[str, Limit] = {
     "action_min": Limit(0, 360, hi_open=True),
     "action_max": Limit(0, 360, hi_open=True),
     "supersample": Limit(1, 16),
+    "action_repeat": Limit(1, 1000),
     # train
     "labeled": Limit(1, BIG),
     "labeled_in_training": Limit(1, BIG),
@@ -262,31 +264,45 @@ def main(
 @app.command("gen-data")
 @guarded
 def gen_data(
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option(metavar="DIR", help="Dataset folder to write.")],
     dataset: Annotated[
         GenDatasetChoice,
         typer.Option(
-            metavar="reacher|pusht|bair",
-            help="reacher (pybullet); pusht (gym-pusht's PushT, written as a LeRobot v3.0 dataset; "
-            "pip install '.[pusht]'); bair: small synthetic files in BAIR's format.",
+            metavar="reacher|pusht|dmc|bair",
+            help="reacher (pybullet); pusht (gym-pusht's PushT) and dmc (DeepMind Control), written as "
+            "LeRobot v3.0 datasets (pip install '.[pusht]' / '.[dmc]'); bair: small synthetic files in BAIR's format.",
         ),
     ] = "reacher",
+    task: Annotated[
+        DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")
+    ] = "reacher-easy",
+    action_repeat: Annotated[
+        int,
+        typer.Option(
+            metavar="K", help="dmc: control steps (20 ms) each frame holds its action for (default 5: 10 fps)."
+        ),
+    ] = 5,
     variant: Annotated[
         VariantChoice, typer.Option(metavar="plain|backgrounds|agents", help="The reacher's variant.")
     ] = "plain",
     train: Annotated[
         Optional[int],
-        typer.Option("--train", metavar="N", help="Training sequences (reacher 10,000; pusht 180 episodes; bair 512)."),
+        typer.Option(
+            "--train", metavar="N", help="Training sequences (reacher 10,000; pusht 180 episodes; dmc 500; bair 512)."
+        ),
     ] = None,
     test: Annotated[
         Optional[int],
-        typer.Option("--test", metavar="N", help="Test sequences (reacher 1,000; pusht 20 episodes; bair 64)."),
+        typer.Option(
+            "--test", metavar="N", help="Test sequences (reacher 1,000; pusht 20 episodes; dmc 100; bair 64)."
+        ),
     ] = None,
     seq_len: Annotated[
-        Optional[int], typer.Option(metavar="N", help="Frames per sequence or episode (reacher 20; pusht 100).")
+        Optional[int], typer.Option(metavar="N", help="Frames per sequence or episode (reacher 20; pusht, dmc 100).")
     ] = None,
     size: Annotated[
-        Optional[int], typer.Option(metavar="PX", help="Image size, square (reacher 64; pusht 96).")
+        Optional[int], typer.Option(metavar="PX", help="Image size, square (reacher, dmc 64; pusht 96).")
     ] = None,
     seed: Annotated[int, typer.Option(metavar="N", help="The same seed gives the same dataset.")] = 0,
     workers: Annotated[int, typer.Option(metavar="N", help="Parallel render processes (0: one per core).")] = 0,
@@ -301,18 +317,20 @@ def gen_data(
     ] = "procedural",
     supersample: Annotated[int, typer.Option(metavar="K", help="Reacher: render at K× the size and area-average.")] = 3,
     codec: Annotated[
-        CodecChoice, typer.Option(metavar="av1|h264", help="PushT: the MP4s' codec (LeRobot's default AV1).")
+        CodecChoice, typer.Option(metavar="av1|h264", help="pusht, dmc: the MP4s' codec (LeRobot's default AV1).")
     ] = "av1",
     overwrite: Annotated[
         bool, typer.Option("--force", "--overwrite", help="Replace a dataset that gen-data wrote in --out.")
     ] = False,
     json_out: JsonOut = None,
 ) -> None:
-    """Make a dataset: the reacher in pybullet (frames, actions, angles, manifest), PushT episodes
-    as a LeRobot dataset, or BAIR-format test files."""
+    """Make a dataset: the reacher in pybullet (frames, actions, angles, manifest), PushT or DeepMind
+    Control episodes as LeRobot datasets, or BAIR-format test files."""
     from clasp_cli.data.generate import GenConfig, generate, generate_bair_synthetic
 
     check_outputs(overwrite, (), json_out=json_out)
+    if dataset != "dmc":
+        refuse_unused(ctx, f"gen-data --dataset {dataset}", set(ctx.params) - {"task", "action_repeat"})
 
     if dataset == "bair":
         emit_json(generate_bair_synthetic(out, train or 512, test or 64, seed, overwrite), json_out)
@@ -324,8 +342,15 @@ def gen_data(
                               overwrite, codec)  # fmt: skip
         emit_json(made, json_out)
         return
+    if dataset == "dmc":
+        from clasp_cli.data.dmc import generate_dmc
+
+        made = generate_dmc(out, task, train or 500, test or 100, seq_len or 100, size or 64, action_repeat, seed,
+                            workers, preview, overwrite, codec)  # fmt: skip
+        emit_json(made, json_out)
+        return
     if dataset != "reacher":
-        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher, pusht or bair")
+        raise ClaspError(f"unknown dataset {dataset!r}: choose reacher, pusht, dmc or bair")
     cfg = GenConfig(variant, train or 10000, test or 1000, seq_len or 20, size or 64, seed, action_min, action_max,
                     supersample, backgrounds)  # fmt: skip
     result = generate(cfg, out, workers=workers, preview=preview, overwrite=overwrite)
@@ -386,7 +411,7 @@ def train_cmd(
         ),
     ] = None,
     label_weight: Annotated[
-        Optional[float], typer.Option(metavar="C", help="Semi-supervised: c (default 10 with --labeled-in-training).")
+        Optional[float], typer.Option(metavar="C", help="Semi-supervised: c (default 100 with --labeled-in-training).")
     ] = None,
     preset: Annotated[
         PresetChoice,
@@ -567,11 +592,13 @@ def transplant_cmd(
     ] = None,
     dataset: Annotated[
         WorldChoice,
-        typer.Option(metavar="reacher|pusht", help="Evaluation: what --data holds (pusht: gen-data pusht's)."),
+        typer.Option(
+            metavar="reacher|pusht|dmc", help="Evaluation: what --data holds (pusht, dmc: gen-data pusht's, dmc's)."
+        ),
     ] = "reacher",
     strip: Annotated[
         Optional[Path],
-        typer.Option(metavar="FILE", help="PushT evaluation: three pairs' donor and transplants (.png)."),
+        typer.Option(metavar="FILE", help="PushT, dmc evaluation: three pairs' donor and transplants (.png)."),
     ] = None,
     reading: Annotated[
         ReadingChoice,
@@ -599,6 +626,14 @@ def transplant_cmd(
             )
 
             emit_table(evaluate_transplant_pusht(data, checkpoint, sequences, plot, device, strip=strip), json_out)
+            return
+        if dataset == "dmc":
+            from clasp_cli.eval.dmc_tables import evaluate_transplant_dmc
+
+            refuse_unused(
+                ctx, "dmc's transplant evaluation", COMMON | {"data", "sequences", "plot", "dataset", "strip"}
+            )
+            emit_table(evaluate_transplant_dmc(data, checkpoint, sequences, plot, device, strip=strip), json_out)
             return
         from clasp_cli.eval.transplant import evaluate_transplant
 
@@ -649,14 +684,17 @@ def predict_cmd(
     future: Annotated[int, typer.Option(metavar="N", help="Evaluation: predicted frames.")] = 10,
     dataset: Annotated[
         PredictDatasetChoice,
-        typer.Option(metavar="reacher|pusht|bair", help="Evaluation: what --data holds (pusht: gen-data pusht's)."),
+        typer.Option(
+            metavar="reacher|pusht|dmc|bair",
+            help="Evaluation: what --data holds (pusht, dmc: gen-data pusht's, dmc's).",
+        ),
     ] = "reacher",
     videos: Annotated[
         Optional[Path], typer.Option(metavar="DIR", help="BAIR evaluation: write truth and predictions here.")
     ] = None,
     strip: Annotated[
         Optional[Path],
-        typer.Option(metavar="FILE", help="PushT evaluation: three clips' true and predicted frames (.png)."),
+        typer.Option(metavar="FILE", help="PushT, dmc evaluation: three clips' true and predicted frames (.png)."),
     ] = None,
     annotations: Annotated[
         Optional[Path],
@@ -682,6 +720,12 @@ def predict_cmd(
 
         refuse_unused(ctx, "PushT's prediction table", COMMON | table | {"strip"})
         emit_table(evaluate_predict_pusht(data, checkpoint, sequences, cond, future, device, strip=strip), json_out)
+        return
+    if dataset == "dmc" and data is not None:
+        from clasp_cli.eval.dmc_tables import evaluate_predict_dmc
+
+        refuse_unused(ctx, "dmc's prediction table", COMMON | table | {"strip"})
+        emit_table(evaluate_predict_dmc(data, checkpoint, sequences, cond, future, device, strip=strip), json_out)
         return
     if dataset == "bair":
         from clasp_cli.eval.prediction import bair_prediction_videos
@@ -763,17 +807,21 @@ def servo_cmd(
         typer.Option(
             "--dataset",
             "--env",
-            metavar="reacher|pusht",
-            help="The world: the reacher, or PushT (agent moves; pip install '.[pusht]').",
+            metavar="reacher|pusht|dmc",
+            help="The world: the reacher, PushT (agent moves; pip install '.[pusht]') or DeepMind Control "
+            "(torques; pip install '.[dmc]').",
         ),
     ] = "reacher",
+    task: Annotated[
+        DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")
+    ] = "reacher-easy",
     seed: Seed = 0,
     device: Device = "auto",
     json_out: JsonOut = None,
     force: Force = False,
 ) -> None:
     """Plan to a goal image with CEM in the learned action space and execute it in the reacher (or
-    PushT). Exit code 3: the goal cannot be reached in the control steps given."""
+    PushT, or DeepMind Control's reacher). Exit code 3: the goal cannot be reached in the control steps given."""
     from clasp_cli.plan.cem import CEMConfig
 
     check_outputs(force, (goal, start, background), out=out, json_out=json_out, plot=plot)
@@ -782,9 +830,11 @@ def servo_cmd(
         raise ClaspError(f"--elites must be between 1 and --samples ({samples}), got {elites}")
     steps = control_steps or CEMConfig.steps
     cfg = CEMConfig(steps, horizon or steps, samples, elites, iterations, shrink, init, project, seed)
-    if env == "pusht":
-        _servo_pusht(goal, start, start_angle, background, checkpoint, out, plot, episodes, cfg, cost, device, json_out,
-                     control_steps is None, horizon is None)  # fmt: skip
+    if env != "dmc" and ctx.get_parameter_source("task").name == "COMMANDLINE":
+        raise ClaspError("--task is DeepMind Control's (--dataset dmc)")
+    if env in ("pusht", "dmc"):
+        _servo_world(env, task, goal, start, start_angle, background, checkpoint, out, plot, episodes, cfg, cost,
+                     device, json_out, control_steps is None, horizon is None)  # fmt: skip
         return
     planning = {"control_steps", "horizon", "samples", "elites", "iterations", "shrink", "init", "project", "cost"}
     if episodes is not None:
@@ -810,7 +860,9 @@ def servo_cmd(
         raise typer.Exit(3)
 
 
-def _servo_pusht(
+def _servo_world(
+    world: str,
+    task: str,
     goal: Optional[Path],
     start: Optional[Path],
     start_angle: Optional[float],
@@ -826,27 +878,36 @@ def _servo_pusht(
     auto_steps: bool,
     auto_horizon: bool,
 ) -> None:
-    """`clasp servo --dataset pusht`: the reacher's options that PushT has no use for are refused."""
-    for given, name in ((start_angle, "--start-angle"), (background, "--background")):
+    """`clasp servo --dataset pusht|dmc`: the reacher's options that these worlds have no use for are refused."""
+    name, position = {"pusht": ("PushT", "the agent's position"), "dmc": ("dmc", "the fingertip's position")}[world]
+    for given, option in ((start_angle, "--start-angle"), (background, "--background")):
         if given is not None:
-            raise ClaspError(f"{name} is the reacher's; PushT starts from --seed S or --start IMAGE")
+            raise ClaspError(f"{option} is the reacher's; {name} starts from --seed S or --start IMAGE")
     if cost != "encoder":
-        raise ClaspError("--cost is the reacher's; PushT's cost is the agent's position (its colour detector)")
+        raise ClaspError(f"--cost is the reacher's; {name}'s cost is {position} (its colour detector)")
     if episodes is not None:
-        from clasp_cli.commands.servo_tables import evaluate_servo_pusht
+        from clasp_cli.commands.servo_tables import evaluate_servo_dmc, evaluate_servo_pusht
 
         if goal is not None or start is not None:
             raise ClaspError("--episodes evaluates on random episodes: give no --goal or --start")
         if plot is not None:
             raise ClaspError("--plot with --episodes is the reacher's label-efficiency figure")
-        emit_table(evaluate_servo_pusht(episodes, checkpoint, cfg, device), json_out)
+        if world == "dmc":
+            emit_table(evaluate_servo_dmc(episodes, checkpoint, cfg, device, task), json_out)
+        else:
+            emit_table(evaluate_servo_pusht(episodes, checkpoint, cfg, device), json_out)
         return
-    from clasp_cli.commands.servo import servo_pusht_files
+    from clasp_cli.commands.servo import servo_dmc_files, servo_pusht_files
 
     if goal is None:
         raise ClaspError("give --goal (or --episodes N for the evaluation mode)")
     out = default_output(out, "servo.mp4")
-    result = servo_pusht_files(goal, start, cfg.seed, one(checkpoint), out, plot, cfg, device, auto_steps, auto_horizon)
+    if world == "dmc":
+        result = servo_dmc_files(goal, start, cfg.seed, one(checkpoint), out, plot, cfg, device, task, auto_steps,
+                                 auto_horizon)  # fmt: skip
+    else:
+        result = servo_pusht_files(goal, start, cfg.seed, one(checkpoint), out, plot, cfg, device, auto_steps,
+                                   auto_horizon)  # fmt: skip
     emit_json(result, json_out)
 
 

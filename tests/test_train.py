@@ -424,11 +424,11 @@ def test_a_semi_supervised_batch_holds_labeled_sequences_and_hides_the_others(ti
 
 def test_a_semi_supervised_run_trains_its_label_term_and_is_not_called_clasp(tiny_plain: Path, tmp_path: Path) -> None:
     from clasp_cli.eval.tables import model_row
-    from clasp_cli.model.config import build_config
+    from clasp_cli.model.config import SEMI_SUPERVISED_WEIGHT, build_config
 
     mcfg, tcfg_ = build_config("cpu", "clasp", labeled_in_training=2, steps=2, batch_size=4, eval_every=1000,
                                sample_every=1000, log_every=1, **{k: v for k, v in TINY.items()})  # fmt: skip
-    assert mcfg.label_weight == 10.0 and mcfg.semi_supervised
+    assert mcfg.label_weight == SEMI_SUPERVISED_WEIGHT > 0 and mcfg.semi_supervised
     out = tmp_path / "semi"
     train(tiny_plain, out, mcfg, tcfg_, show_progress=False)
     log = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]

@@ -1,5 +1,5 @@
-"""`clasp servo`: plan to a goal image, in the simulated reacher (`--goal`) or PushT (`--dataset
-pusht`): read the goal and start images, decide where the episode starts and how many steps the
+"""`clasp servo`: plan to a goal image, in the simulated reacher (`--goal`), PushT (`--dataset
+pusht`) or DeepMind Control's reacher (`--dataset dmc`): read the goal and start images, decide where the episode starts and how many steps the
 goal needs, run the planner, write the executed video and the plan figure."""
 
 from __future__ import annotations
@@ -13,12 +13,16 @@ from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.media import fit_size, read_frames, write_image, write_video
 from clasp_cli.model.store import load_predictor
+from clasp_cli.perceive.dmc import read_joints
+from clasp_cli.perceive.dmc import to_px as dmc_px
 from clasp_cli.perceive.pusht import detect_agent, estimate_block_pose, to_px, to_world
 from clasp_cli.perceive.reacher import checkpoint_detector, detect_angle
 from clasp_cli.plan.cem import CEMConfig, Planner
+from clasp_cli.plan.dmc import checkpoint_repeat, dmc_planner, dmc_steps
 from clasp_cli.plan.features import Features
 from clasp_cli.plan.pusht import move_range, pusht_planner, pusht_steps
 from clasp_cli.plan.servo import angular_distance, control_steps, held_out_scene, plan_figure, servo
+from clasp_cli.sim.dmc import DMCWorld, fingertip
 from clasp_cli.sim.pusht import PushTWorld
 from clasp_cli.sim.reacher import Reacher, wrap_deg
 
@@ -202,6 +206,75 @@ def servo_pusht_files(
         "final_distance_px": round(float(np.linalg.norm(to_px(final - goal_pos, size))), 3),
         "ended_farther": final_distance > distance,
         "units": f"env px (512 across); _px: the model's {size}-px frames",
+        "ms_per_step": round(float(np.mean([p.ms for p in run["plans"]])), 2),
+        "notes": notes,
+    }
+
+
+@threads(1)  # small work: one thread (clasp_cli.device.threads)
+def servo_dmc_files(
+    goal: Path,
+    start: Path | None,
+    seed: int,
+    checkpoint: str | None,
+    out: Path,
+    plot: Path | None,
+    cfg: CEMConfig,
+    device: str,
+    task: str = "reacher-easy",
+    auto_steps: bool = True,
+    auto_horizon: bool = True,
+) -> dict:
+    """Servo DeepMind Control's reacher until its fingertip is where the goal image shows it, from
+    the env's start for `seed` (the target's place and the arm's), with the arm put where the start
+    image shows it when one is given; write the executed video (and the plan figure)."""
+    model, maps, path, doc = load_predictor(checkpoint or "dmc-reacher-clasp", device)
+    size = model.cfg.image_size
+    notes = list(doc["notes"])
+    goal_img = fit_size(read_frames(goal)[-1:], size, "goal", notes)[0]
+    goal_q = read_joints(goal_img[None])[0]
+    if not np.isfinite(goal_q).all():
+        raise ClaspError(f"no reacher arm found in the goal image {goal}")
+    goal_tip = dmc_px(fingertip(goal_q), size)
+    repeat, note = checkpoint_repeat(path)
+    notes += [note] if note else []
+    planner_cfg = cfg
+    with DMCWorld(task, size, repeat) as world:
+        world.reset(seed)
+        if start is not None:
+            start_q = read_joints(fit_size(read_frames(start)[-1:], size, "start", notes)[0][None])[0]
+            if not np.isfinite(start_q).all():
+                raise ClaspError(f"no reacher arm found in the start image {start}: give --seed S instead")
+            world.set_state(np.array([*start_q, 0.0, 0.0]))
+            notes.append(f"the arm is put where the start image shows it, at rest; the target is seed {seed}'s")
+        origin = world.state
+        distance = float(np.linalg.norm(dmc_px(fingertip(origin[:2]), size) - goal_tip))
+        if auto_steps:
+            planner_cfg = replace(planner_cfg, steps=dmc_steps(distance, size))
+        if auto_horizon:
+            planner_cfg = replace(planner_cfg, horizon=planner_cfg.steps)
+        run = servo(dmc_planner(model, maps, doc, planner_cfg, device), world, goal_img)
+    write_run(run, goal_img, out, plot)
+    final = np.asarray(run["states"][-1], np.float64)
+    final_distance = float(np.linalg.norm(dmc_px(fingertip(final[:2]), size) - goal_tip))
+    if final_distance > distance:
+        notes.append(
+            f"the fingertip ended farther from the goal than it started ({final_distance:.2f} > {distance:.2f} px)"
+        )
+    return {
+        **_what_ran(path, out, plot, "fingertip", planner_cfg),
+        "task": task,
+        "seed": seed,
+        **({"start": str(start)} if start else {}),
+        "action_repeat": repeat,
+        "goal_joints_rad": np.round(goal_q, 4).tolist(),
+        "start_state": np.round(origin, 4).tolist(),
+        "torques": [np.round(np.asarray(p.action, np.float64), 4).tolist() for p in run["plans"]],
+        "final_state": np.round(final, 4).tolist(),
+        "start_distance_px": round(distance, 3),
+        "final_distance_px": round(final_distance, 3),
+        "ended_farther": final_distance > distance,
+        "units": f"fingertip distances in px of {size}-px frames; state: joint angles (rad), velocities (rad/s)",
         "ms_per_step": round(float(np.mean([p.ms for p in run["plans"]])), 2),
         "notes": notes,
     }

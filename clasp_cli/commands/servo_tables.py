@@ -13,12 +13,15 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.eval.plots import efficiency_figure
 from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
 from clasp_cli.model.store import checkpoint_name, load_predictor, packaged
+from clasp_cli.perceive.dmc import to_px as dmc_px
 from clasp_cli.perceive.pusht import to_px
 from clasp_cli.plan.cem import CEMConfig, Planner
+from clasp_cli.plan.dmc import checkpoint_repeat, dmc_planner, torque_range
 from clasp_cli.plan.features import Features
 from clasp_cli.plan.pusht import move_range, pusht_planner
 from clasp_cli.plan.servo import angular_distance, episode_setup, held_out_scene, servo
 from clasp_cli.progress import progress_iter
+from clasp_cli.sim.dmc import DMCWorld, explore, fingertip
 from clasp_cli.sim.pusht import STEP_PX, PushTWorld
 from clasp_cli.sim.reacher import Reacher
 
@@ -167,4 +170,71 @@ def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMC
         "cem": asdict(cfg),
         "rows": rows,
         "markdown": markdown_table(rows, "final distance", "env px"),
+    }
+
+
+DMC_SERVO_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-supervised")
+
+
+def evaluate_servo_dmc(
+    episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, device: str, task: str = "reacher-easy"
+) -> dict:
+    """Servoing in DeepMind Control's reacher over the same episodes for every row: the env's start
+    for a seed (the arm at rest), the goal the frame that T random torques take it to (an episode as
+    gen-data makes them), and the final distance of the true fingertip to the goal's (px)."""
+    loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(DMC_SERVO_DEFAULTS)]
+    for *_, doc in loaded:
+        torque_range(doc)  # DeepMind Control checkpoints only, before any episode is run
+    sizes = {m.cfg.image_size for m, *_ in loaded}
+    repeats = {checkpoint_repeat(path)[0] for _, _, path, _ in loaded}
+    if len(sizes) > 1 or len(repeats) > 1:
+        raise ClaspError(
+            f"the checkpoints take different image sizes or action repeats: {sorted(sizes)}, {sorted(repeats)}"
+        )
+    size, repeat = sizes.pop(), repeats.pop()
+    seeds = np.random.default_rng(cfg.seed).integers(0, 2**31 - 1, episodes).tolist()
+
+    def tip(state: np.ndarray) -> np.ndarray:
+        return dmc_px(fingertip(np.asarray(state)[:2]), size)
+
+    with DMCWorld(task, size, repeat) as world:
+        setups = []  # (seed, start fingertip, goal fingertip, goal frame)
+        for s in seeds:
+            ep = explore(world, s, cfg.steps + 1)
+            setups.append((s, tip(ep["observation.state"][0]), tip(ep["observation.state"][-1]), ep["frames"][-1]))
+        rng = np.random.default_rng([cfg.seed, 1])
+        random_final = []
+        for s, *_ in setups:
+            world.reset(s)
+            for _ in range(cfg.steps):
+                world.step(rng.uniform(-1.0, 1.0, 2))
+            random_final.append(tip(world.state))
+        rows = [
+            {"row": "Start Position", **distance_stats([float(np.linalg.norm(g - st)) for _, st, g, _ in setups])},
+            {"row": "Random", **distance_stats([float(np.linalg.norm(g[2] - f)) for g, f in zip(setups, random_final, strict=True)])},
+        ]  # fmt: skip
+        for model, maps, path, doc in loaded:
+            planner = dmc_planner(model, maps, doc, cfg, device)
+            dist, ms = [], []
+            for s, _, goal, goal_img in progress_iter(setups, checkpoint_name(path)):
+                world.reset(s)
+                run = servo(planner, world, goal_img)
+                dist.append(float(np.linalg.norm(tip(run["states"][-1]) - goal)))
+                ms += [p.ms for p in run["plans"]]
+            row = model_row(checkpoint_name(path), model.cfg, doc.get("labeled"), str(path))
+            rows.append({**row, **distance_stats(dist), "ms_per_step": round(float(np.mean(ms)), 2)})
+    for r in rows:
+        r["of_start"] = round(r["mean"] / rows[0]["mean"], 4)
+    return {
+        "notes": [note for *_, doc in loaded for note in doc["notes"]],
+        "episodes": episodes,
+        "task": task,
+        "action_repeat": repeat,
+        "protocol": f"the env's start for a seed, the arm at rest; goal = the frame {cfg.steps} random torques "
+        "take it to; distance of the true final fingertip to the goal's",
+        "measured_by": f"the simulator's joint angles (px of {size}-px frames)",
+        "cost": "fingertip (its colour blob in the last predicted frame against the goal's)",
+        "cem": asdict(cfg),
+        "rows": rows,
+        "markdown": markdown_table(rows, "final distance", "px"),
     }

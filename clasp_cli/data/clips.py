@@ -273,7 +273,7 @@ class ClipDataset:
             "image_size": self.image_size,
             "counts": {s: int((self._split == i).sum()) for i, s in enumerate(("train", "test"))},
             "action_dim": int(self.action_dim),  # 0: unlabeled (a map needs labeled data)
-            **{k: self.source.describe[k] for k in ("camera", "labels") if k in self.source.describe},
+            **{k: self.source.describe[k] for k in ("camera", "labels", "fps") if k in self.source.describe},
             "cache": str(self.folder),
             "episodes": self.manifest["episodes"],
         }

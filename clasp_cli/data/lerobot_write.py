@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -147,18 +148,20 @@ def _tasks_table(tasks: list[str]) -> pa.Table:
 def write_v3(
     root: Path,
     episodes: list[dict],
-    fps: int,
+    fps: float,
     video_key: str,
     task: str,
     names: dict[str, list[str]],
     codec: str = "av1",
     splits: dict[str, str] | None = None,
     robot_type: str = "unknown",
+    episode_columns: dict[str, list] | None = None,
 ) -> dict:
     """Write episodes as a LeRobot v3.0 dataset in one data file and one video file (the layout of
     LeRobot's own datasets of this size). Each episode is {"frames": (T, H, W, 3) uint8, and per
     feature name a (T, d) float32 or (T,) float32/bool column}; `names` gives each feature's
-    component names. Returns info.json."""
+    component names; `episode_columns` adds columns of one value an episode to the episodes table
+    (an env seed, say). Returns info.json."""
     h, w = episodes[0]["frames"].shape[1:3]
     columns = [k for k in episodes[0] if k != "frames"]
     lengths = [len(e["frames"]) for e in episodes]
@@ -232,6 +235,7 @@ def write_v3(
         f"videos/{video_key}/to_timestamp": ((starts + np.array(lengths)) / fps).tolist(),
         "meta/episodes/chunk_index": [0] * len(episodes),
         "meta/episodes/file_index": [0] * len(episodes),
+        **(episode_columns or {}),
     }
     for key in keys:
         for stat in per_episode[0][key]:
@@ -246,13 +250,14 @@ def write_v3(
     return info
 
 
-def _encode(path: Path, episodes: list[dict], fps: int, codec: str) -> None:
+def _encode(path: Path, episodes: list[dict], fps: float, codec: str) -> None:
     """Every episode's frames, one after another, into one MP4 (yuv420p, lerobot's settings)."""
     path.parent.mkdir(parents=True)
     h, w = episodes[0]["frames"].shape[1:3]
     os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1's banner of [info] lines: errors only
     with av.open(str(path), "w") as container:
-        stream = container.add_stream(CODECS[codec], rate=fps, options=dict(ENCODER_OPTIONS))
+        rate = Fraction(fps).limit_denominator(1000)  # 12.5 fps at an action repeat of 4, say
+        stream = container.add_stream(CODECS[codec], rate=rate, options=dict(ENCODER_OPTIONS))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
         for e in episodes:
             for f in e["frames"]:

@@ -209,9 +209,11 @@ class TrainConfig:
 
 
 # Sizes and schedules. cpu: the defaults, sized for 2 CPU cores (docs/results.md for the cost).
-# c of the semi-supervised term: its error is about 1 a transition where the reconstruction is about
-# 60 nats, so a weight of 1 would leave it unheard. Not tuned: no semi-supervised run is measured yet.
-SEMI_SUPERVISED_WEIGHT = 10.0
+# c of the semi-supervised term. A z that says nothing leaves an error of about 0.5 a transition (the
+# moves' variance over their scale); carrying a 2-D move to a tenth of its range costs about 4.6 nats
+# of KL. At c = 10 that is 5 against 4.6, and on PushT z stayed unused (KL_z 0.01 at step 456);
+# at 100 the labels win. Not tuned further (docs/pusht.md).
+SEMI_SUPERVISED_WEIGHT = 100.0
 PRESETS: dict[str, dict] = {
     "cpu": {"model": {}, "train": {}},
     # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.

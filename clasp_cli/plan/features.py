@@ -6,7 +6,8 @@ predicted frame and of the goal (paper App. C uses VGG16).
 - `vgg16:PATH`: VGG16's convolutional features from a weights file the user supplies
   (torchvision's layout, `features.N.weight`; .pth or .safetensors), built without torchvision;
 - `agent`: PushT's agent position, read by its colour detector (perceive/pusht.py); the cost is then
-  the distance between the positions in px, and a frame that lost the agent costs the frame's side.
+  the distance between the positions in px, and a frame that lost the agent costs the frame's side;
+- `fingertip`: DeepMind Control reacher's fingertip, its colour blob (perceive/dmc.py), the same way.
 """
 
 from __future__ import annotations
@@ -23,9 +24,12 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.tensors import to_frames
+from clasp_cli.perceive.dmc import detect_fingertip
 from clasp_cli.perceive.pusht import detect_agent
 
 VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
+# Costs that are a distance between positions a detector reads (px), by name.
+POSITIONS = {"agent": detect_agent, "fingertip": detect_fingertip}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -77,21 +81,21 @@ class Features(nn.Module):
             self.net = load_vgg16(Path(kind.split(":", 1)[1]))
             self.register_buffer("mean", torch.tensor(IMAGENET_MEAN)[:, None, None])
             self.register_buffer("std", torch.tensor(IMAGENET_STD)[:, None, None])
-        elif kind not in ("pixels", "agent"):
-            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent or vgg16:PATH")
+        elif kind not in ("pixels", *POSITIONS):
+            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent, fingertip or vgg16:PATH")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.kind == "encoder":
             return self.net(x)[0]
         if self.kind == "pixels":
             return (x - 0.5).flatten(1)
-        if self.kind == "agent":
-            return torch.from_numpy(detect_agent(to_frames(x))).float().to(x.device)
+        if self.kind in POSITIONS:
+            return torch.from_numpy(POSITIONS[self.kind](to_frames(x))).float().to(x.device)
         return self.net((x - self.mean) / self.std).flatten(1)
 
     def distance(self, f: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """The cost of each row of f (B, D) against the goal's features (D,)."""
-        if self.kind == "agent":
+        if self.kind in POSITIONS:
             d = (f - goal[None]).norm(dim=1)
             return torch.nan_to_num(d, nan=float(self.lost))
         return cosine_distance(f, goal)

@@ -1,0 +1,142 @@
+"""`clasp gen-data --dataset dmc`: DeepMind Control episodes written as a LeRobot v3.0 dataset, as
+`gen-data --dataset pusht` writes PushT: `observation.image` (video), `observation.state` (the joint
+angles and velocities), `action` (the torques the step applied), `observation.environment_state`
+(the target's place), and in the episodes table each episode's `env_seed`, with which
+`suite.load(domain, task, task_kwargs={'random': env_seed}).reset()` gives its first frame.
+Every episode is a pure function of (seed, index); the last `n_test` are the "test" split.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from clasp_cli.data.lerobot_write import write_v3
+from clasp_cli.data.staging import SYNTHETIC_MARK, staged_out
+from clasp_cli.media import write_video
+from clasp_cli.perceive.dmc import px_per_m
+from clasp_cli.progress import progress_bar
+from clasp_cli.sim.dmc import (
+    ACTION_NAMES,
+    ACTION_REPEAT,
+    CONTROL_SECONDS,
+    STATE_NAMES,
+    TASKS,
+    DMCWorld,
+    choose_gl,
+    explore,
+    fingertip,
+)
+
+VIDEO_KEY = "observation.image"
+ENV_STATE = "observation.environment_state"
+TASK_TEXT = {"reacher-easy": "Move the fingertip into the target."}
+NAMES = {"observation.state": STATE_NAMES, "action": ACTION_NAMES, ENV_STATE: ["target_x", "target_y"]}
+
+_WORLD: dict = {}
+
+
+def _made(root: Path) -> dict:
+    """What gen-data dmc recorded of a dataset ({} for one it did not make)."""
+    try:
+        doc = json.loads((Path(root) / SYNTHETIC_MARK).read_text())
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) and doc.get("format") == "clasp-dmc" else {}
+
+
+def dataset_repeat(root: Path) -> int:
+    """The action repeat a dataset was made with (gen-data dmc's default where it does not say)."""
+    return int(_made(root).get("action_repeat", ACTION_REPEAT))
+
+
+def dataset_task(root: Path) -> str:
+    """The suite task a dataset was made in (reacher-easy where it does not say)."""
+    return str(_made(root).get("task", "reacher-easy"))
+
+
+def episode_seed(seed: int, index: int) -> int:
+    """The env seed of episode `index` of a dataset made with `seed`."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def _episode(task: tuple[str, int, int, int, int, int]) -> tuple[int, dict]:
+    name, seed, index, length, size, repeat = task
+    if "world" not in _WORLD:  # one env (and GL context) per worker process
+        _WORLD["world"] = DMCWorld(name, size, repeat)
+    world = _WORLD["world"]
+    ep = explore(world, episode_seed(seed, index), length)
+    ep[ENV_STATE] = np.repeat(world.target()[None].astype(np.float32), length, axis=0)
+    return index, ep
+
+
+def generate_dmc(
+    out: Path,
+    task: str,
+    n_train: int,
+    n_test: int,
+    length: int,
+    size: int,
+    repeat: int,
+    seed: int = 0,
+    workers: int = 0,
+    preview: int = 0,
+    overwrite: bool = False,
+    codec: str = "av1",
+    show_progress: bool = True,
+) -> dict:
+    """Roll random torques out in `task` and write the episodes; returns what was made, with how far
+    the fingertip moves a frame and the rendering speed."""
+    backend = choose_gl()  # a clear line now where MuJoCo cannot render
+    DMCWorld(task, 8).close()  # and where dm_control is missing
+    n = n_train + n_test
+    workers = max(1, min(workers or os.cpu_count() or 1, n))
+    tasks = [(task, seed, i, length, size, repeat) for i in range(n)]
+    episodes: list[dict | None] = [None] * n
+    with staged_out(out, overwrite) as tmp:  # a refused --out is said before anything is rendered
+        t0 = time.perf_counter()
+        with progress_bar(task, n * length, unit="frames", enabled=show_progress) as bar:
+            if workers == 1:
+                for i, ep in map(_episode, tasks):
+                    episodes[i] = ep
+                    bar.advance(length)
+            else:
+                ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+                with ctx.Pool(workers) as pool:
+                    for i, ep in pool.imap_unordered(_episode, tasks):
+                        episodes[i] = ep
+                        bar.advance(length)
+            _WORLD.clear()
+        seconds = time.perf_counter() - t0
+        tip = [fingertip(e["observation.state"][:, :2]) * px_per_m(size) for e in episodes]
+        moves = np.concatenate([np.linalg.norm(np.diff(t, axis=0), axis=1) for t in tip])
+        fps = 1.0 / (CONTROL_SECONDS * repeat)
+        fps = round(fps) if abs(fps - round(fps)) < 1e-9 else fps  # lerobot's fps is an int where it can be
+        splits = {"train": f"0:{n_train}", "test": f"{n_train}:{n}"}
+        seeds = {"env_seed": [episode_seed(seed, i) for i in range(n)]}
+        write_v3(tmp, episodes, fps, VIDEO_KEY, TASK_TEXT[task], NAMES, codec, splits, "dm_control", seeds)
+        summary = {
+            "format": "clasp-dmc",
+            "task": task,
+            "domain_task": list(TASKS[task]),
+            "seed": seed,
+            "episodes": {"train": n_train, "test": n_test},
+            "frames_per_episode": length,
+            "image_size": size,
+            "action_repeat": repeat,
+            "control_seconds": CONTROL_SECONDS,
+            "fingertip_px_per_frame": {"mean": round(float(moves.mean()), 2), "max": round(float(moves.max()), 2)},
+            "gl_backend": backend,
+        }
+        (tmp / SYNTHETIC_MARK).write_text(json.dumps(summary, indent=2) + "\n")
+        if preview:
+            (tmp / "preview").mkdir()
+            for i, e in enumerate(episodes[n_train : n_train + preview]):
+                write_video(tmp / "preview" / f"episode_{n_train + i:03d}.mp4", e["frames"], fps=fps)
+    return {"out": str(out), "dataset": f"dmc {task} (LeRobot v3.0)", "frames": n * length, "seconds": round(seconds, 2),
+            "frames_per_second": round(n * length / max(seconds, 1e-9), 1), "workers": workers, **summary}  # fmt: skip

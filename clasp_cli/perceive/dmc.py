@@ -1,0 +1,145 @@
+"""A ruler for DeepMind Control's reacher: the two joint angles read from a frame, true or predicted,
+and the fingertip they put on the arena (forward kinematics), by fitting the arm's two links to
+the pixels of its colour.
+
+The arm is a yellow two-link capsule from the arena's centre (its fingertip orange), seen from the
+fixed camera straight above: a link of 0.12 m is 12.5 px of a 64-px frame, 2 px wide. Each pixel's
+"armness" comes from its colour (green well above blue: the arm and fingertip, not the floor, the
+pink target or the cyan root); the fit is the pair of angles whose links cover the most of it, on a
+4° grid over a blurred map, then refined in 0.5° and 0.1° steps on the sharp one. Positions are
+(x, y) px with pixel i covering [i, i + 1), as perceive/pusht.py has them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clasp_cli.perceive import blobs
+from clasp_cli.sim.dmc import (
+    ARM_HEIGHT,
+    ARM_LENGTH,
+    CAMERA_FOVY_DEG,
+    CAMERA_HEIGHT,
+    HAND_LENGTH,
+    TIP_RADIUS,
+    WRIST_LIMIT,
+    fingertip,
+)
+
+# Pixels a metre at the arm's height, per frame size: the camera's focal length over its depth.
+PX_PER_M = {s: (s / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT) for s in (64, 96, 128)}
+# A frame whose best fit covers less than this mean armness along the links shows no arm. The
+# target is drawn over the arm where they meet, and the dataset's video codec pales a 2-px link:
+# true frames cover 0.04–0.2 there, 0.5–0.9 elsewhere; a frame without an arm, below 0.02.
+MIN_COVER = 0.1
+# The arm is about 1% of a frame; a frame with more than this share of arm-coloured pixels (noise,
+# a yellow scene) is not the reacher's.
+MAX_ARM_SHARE = 0.08
+_COARSE, _FINE = np.radians(4.0), (np.radians(0.5), np.radians(0.1))
+_ALONG = 12  # sample points a link
+
+
+def px_per_m(size: int) -> float:
+    """Pixels a metre on the arm's plane in a frame of `size` px."""
+    return PX_PER_M.get(size) or (size / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT)
+
+
+def to_px(xy: np.ndarray, size: int) -> np.ndarray:
+    """Points on the arena's plane (..., 2) m → (x, y) px of a frame (y down, as the camera sees it)."""
+    xy = np.asarray(xy, np.float64)
+    k = px_per_m(size)
+    return np.stack([size / 2 + k * xy[..., 0], size / 2 - k * xy[..., 1]], -1)
+
+
+def armness(frames: np.ndarray) -> np.ndarray:
+    """Per pixel of (N, S, S, 3) uint8 frames, how much of the arm it holds, 0..1: green over blue
+    (87 for the arm, 77 its tip; ≤ 0 for the floor, the target and the root), 1 from 60."""
+    f = frames.astype(np.float32)
+    return np.clip((f[..., 1] - f[..., 2] - 10.0) / 50.0, 0.0, 1.0)
+
+
+def _bilinear(m: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """m (S, S) at points (x, y) px (pixel centres at i + 0.5); 0 outside the frame."""
+    s = m.shape[0]
+    u, v = x - 0.5, y - 0.5
+    x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    fx, fy = u - x0, v - y0
+    p = np.pad(m, 1)
+    x0, y0 = np.clip(x0 + 1, 0, s), np.clip(y0 + 1, 0, s)
+    return (
+        p[y0, x0] * (1 - fx) * (1 - fy)
+        + p[y0, x0 + 1] * fx * (1 - fy)
+        + p[y0 + 1, x0] * (1 - fx) * fy
+        + p[y0 + 1, x0 + 1] * fx * fy
+    )
+
+
+def _links(q1: np.ndarray, q2: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points (..., 2·_ALONG) px along both links for angle arrays of one shape."""
+    t = (np.arange(_ALONG) + 0.5) / _ALONG
+    a = q1[..., None]
+    b = a + q2[..., None]
+    ex, ey = ARM_LENGTH * np.cos(a), ARM_LENGTH * np.sin(a)
+    x = np.concatenate([ARM_LENGTH * t * np.cos(a), ex + HAND_LENGTH * t * np.cos(b)], -1)
+    y = np.concatenate([ARM_LENGTH * t * np.sin(a), ey + HAND_LENGTH * t * np.sin(b)], -1)
+    p = to_px(np.stack([x, y], -1), size)
+    return p[..., 0], p[..., 1]
+
+
+def _cover(m: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    x, y = _links(q1, q2, m.shape[0])
+    return _bilinear(m, x, y).mean(-1)
+
+
+def _blur(m: np.ndarray) -> np.ndarray:
+    p = np.pad(m, 1)
+    k = (1.0, 2.0, 1.0)
+    rows = sum(w * p[:, i : i + m.shape[1]] for i, w in enumerate(k)) / 4
+    return sum(w * rows[i : i + m.shape[0]] for i, w in enumerate(k)) / 4
+
+
+def read_joints(frames: np.ndarray) -> np.ndarray:
+    """The joint angles (N, 2) rad (shoulder in [-π, π), wrist within its limits) that (N, S, S, 3)
+    uint8 frames show; NaN where a frame shows no arm, or more arm colour than an arm."""
+    frames = np.asarray(frames)
+    q1g, q2g = np.meshgrid(
+        np.arange(-np.pi, np.pi, _COARSE), np.arange(-WRIST_LIMIT, WRIST_LIMIT + 1e-9, _COARSE), indexing="ij"
+    )
+    out = np.full((len(frames), 2), np.nan)
+    for i, m in enumerate(armness(frames)):
+        if (m > 0.5).mean() > MAX_ARM_SHARE:
+            continue
+        c = _cover(_blur(m), q1g, q2g)
+        j = np.unravel_index(int(np.argmax(c)), c.shape)
+        best = np.array([q1g[j], q2g[j]])
+        span = _COARSE
+        for step in _FINE:
+            d = np.arange(-span, span + 1e-9, step)
+            a, b = np.meshgrid(best[0] + d, np.clip(best[1] + d, -WRIST_LIMIT, WRIST_LIMIT), indexing="ij")
+            c = _cover(m, a, b)
+            j = np.unravel_index(int(np.argmax(c)), c.shape)
+            best, span = np.array([a[j], b[j]]), step
+        if c[j] >= MIN_COVER:
+            out[i] = (best[0] + np.pi) % (2 * np.pi) - np.pi, best[1]
+    return out
+
+
+def tipness(frames: np.ndarray) -> np.ndarray:
+    """Per pixel, how much of the fingertip's orange it holds, 0..1: red well over green (≈ 100 for
+    the tip, ≤ 40 for the arm's yellow) and green over blue (≤ 0 for the pink target)."""
+    f = frames.astype(np.float32)
+    return np.clip((f[..., 0] - f[..., 1] - 50.0) / 40.0, 0.0, 1.0) * np.clip(
+        (f[..., 1] - f[..., 2] - 20.0) / 40.0, 0.0, 1.0
+    )
+
+
+def detect_fingertip(frames: np.ndarray) -> np.ndarray:
+    """The fingertip's orange blob, (N, 2) px, in (N, S, S, 3) frames: cheap enough to score a
+    planner's samples (read_fingertip fits the whole arm, 15 ms a frame); NaN where none shows."""
+    r = TIP_RADIUS * px_per_m(frames.shape[1])
+    return blobs.centroid(tipness(frames), min_mass=np.pi * r * r / 3, window=2 * r + 1.5)
+
+
+def read_fingertip(frames: np.ndarray) -> np.ndarray:
+    """The fingertip (N, 2) px that frames show (from the joints read); NaN where no arm."""
+    return to_px(fingertip(read_joints(frames)), frames.shape[1])

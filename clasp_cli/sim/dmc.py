@@ -1,0 +1,182 @@
+"""DeepMind Control, a second world clasp did not draw: dm_control's `reacher-easy` (MuJoCo), rendered
+headless from its fixed top-down camera, and a random exploration policy that makes training video.
+
+The two-link arm turns at the shoulder (unbounded) and the wrist (±160°), driven by two torques in
+[-1, 1]. Each frame holds one action for `repeat` control steps (20 ms each), so that a frame's
+motion is visible (docs/dmc.md: 0.5 px a frame at repeat 1 is too little to pay for a latent).
+What CLASP grounds is that action: the torque pair, as PlaNet and Dreamer see this world.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from clasp_cli.errors import ClaspError
+
+TASKS = {"reacher-easy": ("reacher", "easy")}
+CAMERA = 0  # the fixed camera above the arena, as pixel-based control uses it
+CAMERA_HEIGHT = 0.75  # m above the arena, looking straight down (reacher.xml)
+CAMERA_FOVY_DEG = 45.0
+# MuJoCo's headless backends, tried in this order where MUJOCO_GL is not set: EGL (Mesa's llvmpipe
+# needs no display), then OSMesa.
+GL_BACKENDS = ("egl", "osmesa")
+NEEDS_DMC = "DeepMind Control needs dm_control: pip install '.[dmc]' in clasp's folder"
+GL_PACKAGES = "Debian: apt install libegl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa)"
+# The default renderer's multisampling and shadows cost 8× the time of the rest (28 against 235
+# frames/s at 64 px): off, with reflections and the skybox, which the top camera barely sees.
+RENDER_FLAGS = {"skybox": False, "shadow": False, "reflection": False}
+
+# The arm as the model defines it (reacher.xml): link lengths and the height of its plane, in m.
+ARM_LENGTH = 0.12
+HAND_LENGTH = 0.12  # wrist to the fingertip's centre
+ARM_HEIGHT = 0.01
+WRIST_LIMIT = np.radians(160.0)
+TIP_RADIUS = 0.01  # the fingertip's sphere
+CONTROL_SECONDS = 0.02  # one control step of the suite's reacher
+# Control steps a frame holds its action for: 3.2 px of fingertip motion a 64-px frame, R² 0.81 of
+# the joints' change from the action (benchmarks/dmc_motion.py), and 10 frames a second.
+ACTION_REPEAT = 5
+STATE_NAMES = ["shoulder", "wrist", "shoulder_velocity", "wrist_velocity"]
+ACTION_NAMES = ["shoulder_torque", "wrist_torque"]
+
+
+def _backend_works(name: str) -> bool:
+    """Whether MuJoCo renders with `name`, tried in a child process: a backend that fails to load
+    leaves this one unable to try the next."""
+    probe = "from dm_control import suite; suite.load('reacher', 'easy').physics.render(8, 8, camera_id=0)"
+    env = {**os.environ, "MUJOCO_GL": name, "PYOPENGL_PLATFORM": name}
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0
+
+
+def choose_gl() -> str:
+    """The GL backend MuJoCo renders with: MUJOCO_GL where it is set, else the first of
+    GL_BACKENDS that works; tried in a child process first (a backend that fails in this one leaves
+    noise at exit), then set for this process before dm_control is imported."""
+    if importlib.util.find_spec("dm_control") is None:
+        raise ClaspError(NEEDS_DMC)
+    given = os.environ.get("MUJOCO_GL")
+    for name in [given] if given else GL_BACKENDS:
+        if _backend_works(name):
+            os.environ["MUJOCO_GL"] = name
+            os.environ.setdefault("PYOPENGL_PLATFORM", name)
+            return name
+    tried = f"MUJOCO_GL={given}" if given else f"tried {', '.join(GL_BACKENDS)}"
+    raise ClaspError(f"MuJoCo cannot render headless here ({tried}): {GL_PACKAGES}")
+
+
+def _suite() -> object:
+    try:
+        from dm_control import suite
+    except ImportError:
+        raise ClaspError(NEEDS_DMC) from None
+    except (RuntimeError, OSError, AttributeError) as e:  # a MUJOCO_GL that does not load
+        gl = os.environ.get("MUJOCO_GL")
+        raise ClaspError(f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}") from None
+    return suite
+
+
+class DMCWorld:
+    """One task's environment, rendering (size, size) frames with the fast settings; a step holds
+    its action for `repeat` control steps."""
+
+    def __init__(self, task: str, size: int, repeat: int = ACTION_REPEAT) -> None:
+        if task not in TASKS:
+            raise ClaspError(f"unknown DeepMind Control task {task!r}: choose {', '.join(TASKS)}")
+        self.backend = choose_gl()  # before dm_control is imported: it picks its GL then
+        suite = _suite()
+        domain, name = TASKS[task]
+        self.env = suite.load(domain, name, task_kwargs={"random": 0})
+        self.physics = self.env.physics
+        model = self.physics.model
+        model.vis.quality.offsamples = 0
+        model.vis.quality.shadowsize = 0
+        model.light_castshadow[:] = 0
+        model.mat_reflectance[:] = 0
+        self.task, self.size, self.repeat = task, size, repeat
+        try:
+            self.render()  # the GL context is made here: a backend that cannot render says so now
+        except Exception as e:  # noqa: BLE001 (MuJoCo's GL errors have no common type)
+            gl = os.environ.get("MUJOCO_GL")
+            raise ClaspError(f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}") from None
+
+    def reset(self, seed: int) -> np.ndarray:
+        """The episode `seed` names (the target's place and the arm's start, as
+        `suite.load(..., task_kwargs={'random': seed}).reset()` draws them); its first frame."""
+        # What suite.load's task_kwargs={'random': seed} sets; one env (and its GL context) serves
+        # every episode.
+        self.env.task._random = np.random.RandomState(seed)
+        self.env.reset()
+        return self.render()
+
+    def step(self, action: np.ndarray) -> np.ndarray:
+        """Hold `action` (two torques, clipped to [-1, 1]) for `repeat` control steps; the frame after."""
+        a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        for _ in range(self.repeat):
+            self.env.step(a)
+        return self.render()
+
+    def render(self) -> np.ndarray:
+        return self.physics.render(self.size, self.size, camera_id=CAMERA, render_flag_overrides=RENDER_FLAGS)
+
+    @property
+    def state(self) -> np.ndarray:
+        """Joint angles (rad; the shoulder's unwrapped) and velocities (rad/s)."""
+        return np.concatenate([self.physics.data.qpos, self.physics.data.qvel]).astype(np.float64)
+
+    def set_state(self, state: np.ndarray) -> np.ndarray:
+        """Put the arm at `state` (angles, velocities: `state()`'s layout; the target stays); the frame."""
+        state = np.asarray(state, np.float64)
+        with self.physics.reset_context():
+            self.physics.data.qpos[:] = state[:2]
+            self.physics.data.qvel[:] = state[2:4]
+        return self.render()
+
+    def target(self) -> np.ndarray:
+        """The target's centre on the arena's plane (m)."""
+        return np.asarray(self.physics.named.model.geom_pos["target", :2], np.float64).copy()
+
+    def close(self) -> None:
+        self.env.close()
+
+    def __enter__(self) -> DMCWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def fingertip(angles: np.ndarray) -> np.ndarray:
+    """Forward kinematics: joint angles (..., 2) rad → the fingertip on the plane (..., 2), m."""
+    a = np.asarray(angles, np.float64)
+    q1, q12 = a[..., 0], a[..., 0] + a[..., 1]
+    x = ARM_LENGTH * np.cos(q1) + HAND_LENGTH * np.cos(q12)
+    y = ARM_LENGTH * np.sin(q1) + HAND_LENGTH * np.sin(q12)
+    return np.stack([x, y], -1)
+
+
+def explore(world: DMCWorld, seed: int, length: int) -> dict[str, np.ndarray]:
+    """One episode of `length` frames under uniform random torques, each held for `world.repeat`
+    control steps: frames (T, S, S, 3), the state (T, 4: angles and velocities) and the action each frame
+    applies (T, 2; the last one drawn but not applied, as a recording stops)."""
+    rng = np.random.default_rng(seed)
+    frames, states, actions = [world.reset(seed)], [world.state], []
+    for t in range(length):
+        a = rng.uniform(-1.0, 1.0, 2)
+        actions.append(a)
+        if t < length - 1:
+            frames.append(world.step(a))
+            states.append(world.state)
+    return {
+        "frames": np.stack(frames).astype(np.uint8),
+        "observation.state": np.stack(states).astype(np.float32),
+        "action": np.stack(actions).astype(np.float32),
+    }
