@@ -92,8 +92,7 @@ def generate_dmc(
 ) -> dict:
     """Roll random torques out in `task` and write the episodes; returns what was made, with how far
     the fingertip moves a frame and the rendering speed."""
-    backend = choose_gl()  # a clear line now where MuJoCo cannot render
-    DMCWorld(task, 8).close()  # and where dm_control is missing
+    backend = choose_gl()  # a clear line now where dm_control is missing or MuJoCo cannot render
     n = n_train + n_test
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     tasks = [(task, seed, i, length, size, repeat) for i in range(n)]
@@ -106,8 +105,8 @@ def generate_dmc(
                     episodes[i] = ep
                     bar.advance(length)
             else:
-                ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-                with ctx.Pool(workers) as pool:
+                # Fresh processes: a GL context does not survive a fork (this one may hold one).
+                with mp.get_context("spawn").Pool(workers) as pool:
                     for i, ep in pool.imap_unordered(_episode, tasks):
                         episodes[i] = ep
                         bar.advance(length)

@@ -80,7 +80,9 @@ def _suite() -> object:
         raise ClaspError(NEEDS_DMC) from None
     except (RuntimeError, OSError, AttributeError) as e:  # a MUJOCO_GL that does not load
         gl = os.environ.get("MUJOCO_GL")
-        raise ClaspError(f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}") from None
+        raise ClaspError(
+            f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}"
+        ) from None
     return suite
 
 
@@ -106,7 +108,9 @@ class DMCWorld:
             self.render()  # the GL context is made here: a backend that cannot render says so now
         except Exception as e:  # noqa: BLE001 (MuJoCo's GL errors have no common type)
             gl = os.environ.get("MUJOCO_GL")
-            raise ClaspError(f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}") from None
+            raise ClaspError(
+                f"MuJoCo cannot render with MUJOCO_GL={gl} ({str(e).splitlines()[0]}): {GL_PACKAGES}"
+            ) from None
 
     def reset(self, seed: int) -> np.ndarray:
         """The episode `seed` names (the target's place and the arm's start, as

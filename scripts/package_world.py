@@ -1,0 +1,116 @@
+"""Package the checkpoints of a world clasp did not draw (PushT, DeepMind Control's reacher) and
+measure their tables.
+
+python scripts/package_world.py --world pusht|dmc --data DATA --clasp RUN --baseline RUN --supervised RUN \
+    --maps MAPS_DIR --command-data "clasp gen-data --dataset WORLD ..." --command-train "clasp train ..."
+
+- copies each run's last checkpoint into checkpoints/PREFIX-{clasp,baseline,supervised} (no
+  optimizer; PREFIX pusht or dmc-reacher);
+- fits the 100-episode maps (500 clips) of the clasp and baseline checkpoints into them, and 10-
+  and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
+- measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
+  in docs/figures/), transplant and the probes of z (`clasp transplant --dataset WORLD`, with the
+  PCA figure and a strip in docs/figures/) and servoing (`clasp servo --dataset WORLD --episodes`),
+  and writes them into each metrics.json.
+"""
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from package_prediction import CKPTS, ROOT, clasp, copy_run, fit_into
+
+CLIPS_PER_EPISODE = 5  # 100-frame episodes in 20-frame clips
+FIGURES = ROOT / "docs" / "figures"
+# Per world: the checkpoints' prefix, the label-efficiency rows (episodes: 10, 100, all of the
+# training split), the models servo is measured for, and its control steps (None: the default).
+WORLDS = {
+    "pusht": {"prefix": "pusht", "labels": (10, 100, 900), "servo": ("clasp", "supervised"), "steps": None},
+    "dmc": {
+        "prefix": "dmc-reacher",
+        "labels": (10, 100, 500),
+        "servo": ("baseline", "clasp", "supervised"),
+        "steps": 10,
+    },
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--world", choices=sorted(WORLDS), default="pusht")
+    ap.add_argument("--data", type=Path, required=True)
+    for kind in ("clasp", "baseline", "supervised"):
+        ap.add_argument(f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model")
+    ap.add_argument("--maps", type=Path, required=True, help="folder for the 10- and all-episode map copies")
+    ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
+    ap.add_argument("--command-data", required=True)
+    ap.add_argument("--command-train", required=True)
+    args = ap.parse_args()
+    world = WORLDS[args.world]
+    prefix, labels = world["prefix"], world["labels"]
+    data = str(args.data)
+    beside = "the three runs side by side on the 2 cores (AMD EPYC)"
+    info = {}
+    for kind in ("clasp", "baseline", "supervised"):
+        run = copy_run(getattr(args, kind), f"{prefix}-{kind}", args.data)
+        info[kind] = {**run, "machine": f"{run['machine']}; {beside}"}
+    fits = {kind: fit_into(f"{prefix}-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in ("clasp", "baseline")}
+    args.maps.mkdir(parents=True, exist_ok=True)
+    mapped = {100: str(CKPTS / f"{prefix}-clasp")}
+    for n in (labels[0], labels[2]):
+        out = args.maps / f"{prefix}-clasp-{n}"
+        if out.exists():
+            shutil.rmtree(out)
+        clasp("fit-map", "--checkpoint", mapped[100], "--data", data, "--labeled", str(n * CLIPS_PER_EPISODE),
+              "--out", str(out))  # fmt: skip
+        mapped[n] = str(out)
+    names = {k: str(CKPTS / f"{prefix}-{k}") for k in ("baseline", "clasp", "supervised")}
+    ckpts = [a for c in names.values() for a in ("--checkpoint", c)]
+    servo_ckpts = [a for k in world["servo"] for a in ("--checkpoint", names[k])]
+    steps = ["--control-steps", str(world["steps"])] if world["steps"] else []
+    figure = {what: str(FIGURES / f"{args.world}-{what}.png") for what in ("prediction", "pca", "transplant")}
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    on = ("--dataset", args.world, "--data", data)
+    results = {
+        "prediction": clasp("predict", *on, *ckpts, "--strip", figure["prediction"], "--force"),
+        "label_efficiency": clasp("predict", *on, *[a for n in labels for a in ("--checkpoint", mapped[n])]),
+        # --force: the figures of the checkpoints these replace
+        "transplant": clasp(
+            "transplant",
+            *on,
+            "--sequences",
+            "300",
+            *ckpts[:4],
+            "--plot",
+            figure["pca"],
+            "--strip",
+            figure["transplant"],
+            "--force",
+        ),  # fmt: skip
+        "servo": clasp("servo", "--dataset", args.world, "--episodes", str(args.episodes), *steps, *servo_ckpts),
+    }
+    n_all = labels[2] * CLIPS_PER_EPISODE
+    commands = {
+        "data": args.command_data,
+        "train": args.command_train + " --model KIND",
+        "fit_map": f"clasp fit-map --checkpoint checkpoints/{prefix}-KIND --data DATA --labeled {100 * CLIPS_PER_EPISODE}",
+        "prediction": f"clasp predict --dataset {args.world} --data DATA --strip prediction.png",
+        "label_efficiency": f"clasp predict --dataset {args.world} --data DATA --checkpoint MAP_{labels[0]} --checkpoint "
+        f"{prefix}-clasp --checkpoint MAP_{labels[2]} (maps: clasp fit-map --labeled "
+        f"{labels[0] * CLIPS_PER_EPISODE} / {n_all} --out MAP_N)",
+        "transplant": f"clasp transplant --dataset {args.world} --data DATA --sequences 300 --plot pca.png --strip strip.png",
+        "servo": f"clasp servo --dataset {args.world} --episodes {args.episodes} {' '.join(steps)}".strip(),
+    }
+    for kind in ("clasp", "baseline", "supervised"):
+        name = f"{prefix}-{kind}"
+        metrics = {"checkpoint": name, **info[kind], **results, "commands": commands}
+        if kind in fits:
+            metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
+        (CKPTS / name / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    for what in ("prediction", "label_efficiency", "transplant", "servo"):
+        print(f"## {what}\n\n{results[what]['markdown']}\n")
+
+
+if __name__ == "__main__":
+    main()
