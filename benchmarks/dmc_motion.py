@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 
-from clasp_cli.perceive.dmc import PX_PER_M
+from clasp_cli.perceive.dmc import px_per_m
 from clasp_cli.sim.dmc import DMCWorld, explore, fingertip
 
 
@@ -42,7 +42,7 @@ def main() -> None:
         for e in range(args.episodes):
             ep = explore(world, 1000 + e, args.length)
             q = ep["observation.state"][:, :2].astype(np.float64)
-            tip = fingertip(q) * PX_PER_M[64]
+            tip = fingertip(q) * px_per_m(64)
             moves.append(np.linalg.norm(np.diff(tip, axis=0), axis=1))
             d = np.diff(q, axis=0)
             du.append(ep["action"][1:-1])

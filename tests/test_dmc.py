@@ -12,7 +12,7 @@ from conftest import run_cli as run
 
 pytest.importorskip("dm_control", reason="DeepMind Control needs the .[dmc] extra (installed by .ci/run)")
 
-from clasp_cli.perceive.dmc import detect_fingertip, read_fingertip, read_joints, to_px  # noqa: E402
+from clasp_cli.perceive.dmc import read_fingertip, read_joints, to_px  # noqa: E402
 from clasp_cli.sim.dmc import DMCWorld, fingertip  # noqa: E402
 
 
@@ -84,8 +84,6 @@ def test_the_ruler_reads_the_joints_and_sees_no_arm_where_there_is_none() -> Non
     truth = to_px(fingertip(angles), 64)
     err = np.linalg.norm(read_fingertip(frames) - truth, axis=1)
     assert np.nanmedian(err) < 0.5 and np.isfinite(err).mean() > 0.95
-    blob = np.linalg.norm(detect_fingertip(frames) - truth, axis=1)
-    assert np.nanmedian(blob) < 1.0
     floor = np.full((1, 64, 64, 3), (25, 51, 76), np.uint8)
     noise = rng.integers(0, 256, (2, 64, 64, 3)).astype(np.uint8)
     assert np.isnan(read_joints(np.concatenate([floor, noise]))).all()

@@ -233,7 +233,7 @@ def evaluate_servo_dmc(
         "protocol": f"the env's start for a seed, the arm at rest; goal = the frame {cfg.steps} random torques "
         "take it to; distance of the true final fingertip to the goal's",
         "measured_by": f"the simulator's joint angles (px of {size}-px frames)",
-        "cost": "fingertip (its colour blob in the last predicted frame against the goal's)",
+        "cost": "fingertip (the ruler's, in the last predicted frame against the goal's)",
         "cem": asdict(cfg),
         "rows": rows,
         "markdown": markdown_table(rows, "final distance", "px"),

@@ -14,20 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from clasp_cli.perceive import blobs
 from clasp_cli.sim.dmc import (
     ARM_HEIGHT,
     ARM_LENGTH,
     CAMERA_FOVY_DEG,
     CAMERA_HEIGHT,
     HAND_LENGTH,
-    TIP_RADIUS,
     WRIST_LIMIT,
     fingertip,
 )
 
-# Pixels a metre at the arm's height, per frame size: the camera's focal length over its depth.
-PX_PER_M = {s: (s / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT) for s in (64, 96, 128)}
 # A frame whose best fit covers less than this mean armness along the links shows no arm. The
 # target is drawn over the arm where they meet, and the dataset's video codec pales a 2-px link:
 # true frames cover 0.04–0.2 there, 0.5–0.9 elsewhere; a frame without an arm, below 0.02.
@@ -40,8 +36,9 @@ _ALONG = 12  # sample points a link
 
 
 def px_per_m(size: int) -> float:
-    """Pixels a metre on the arm's plane in a frame of `size` px."""
-    return PX_PER_M.get(size) or (size / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT)
+    """Pixels a metre on the arm's plane in a frame of `size` px: the camera's focal length over
+    the plane's depth below it."""
+    return (size / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT)
 
 
 def to_px(xy: np.ndarray, size: int) -> np.ndarray:
@@ -122,22 +119,6 @@ def read_joints(frames: np.ndarray) -> np.ndarray:
         if c[j] >= MIN_COVER:
             out[i] = (best[0] + np.pi) % (2 * np.pi) - np.pi, best[1]
     return out
-
-
-def tipness(frames: np.ndarray) -> np.ndarray:
-    """Per pixel, how much of the fingertip's orange it holds, 0..1: red well over green (≈ 100 for
-    the tip, ≤ 40 for the arm's yellow) and green over blue (≤ 0 for the pink target)."""
-    f = frames.astype(np.float32)
-    return np.clip((f[..., 0] - f[..., 1] - 50.0) / 40.0, 0.0, 1.0) * np.clip(
-        (f[..., 1] - f[..., 2] - 20.0) / 40.0, 0.0, 1.0
-    )
-
-
-def detect_fingertip(frames: np.ndarray) -> np.ndarray:
-    """The fingertip's orange blob, (N, 2) px, in (N, S, S, 3) frames: cheap enough to score a
-    planner's samples (read_fingertip fits the whole arm, 15 ms a frame); NaN where none shows."""
-    r = TIP_RADIUS * px_per_m(frames.shape[1])
-    return blobs.centroid(tipness(frames), min_mass=np.pi * r * r / 3, window=2 * r + 1.5)
 
 
 def read_fingertip(frames: np.ndarray) -> np.ndarray:

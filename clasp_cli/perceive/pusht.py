@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from clasp_cli.perceive import blobs
 from clasp_cli.sim.pusht import AGENT_RADIUS, BLOCK_AREA, BLOCK_CENTROID_LOCAL, BLOCK_RGB, WORLD_PX
 
 _BLOCK_RGB = np.array(BLOCK_RGB)
@@ -33,6 +32,28 @@ def _gray(frames: np.ndarray) -> np.ndarray:
     return np.clip((45.0 - d) / 33.0, 0.0, 1.0) * (_blue(frames) < 0.5)
 
 
+def _centroid(weights: np.ndarray, min_mass: float, window: float | None) -> np.ndarray:
+    """(N, 2) weighted centroids of (N, H, W) maps; within `window` px of the heaviest pixel's
+    neighbourhood when given (a blurred prediction's faint ghosts do not pull it); NaN below min_mass."""
+    n, h, w = weights.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
+    out = np.full((n, 2), np.nan)
+    for i, m in enumerate(weights.astype(np.float64)):
+        if window is not None:
+            box = _box3(m)
+            cy, cx = np.unravel_index(int(np.argmax(box)), box.shape)
+            m = m * (((ys - cy - 0.5) ** 2 + (xs - cx - 0.5) ** 2) <= window**2)
+        mass = m.sum()
+        if mass >= min_mass:
+            out[i] = (m * xs).sum() / mass, (m * ys).sum() / mass
+    return out
+
+
+def _box3(m: np.ndarray) -> np.ndarray:
+    p = np.pad(m, 1)
+    return sum(p[dy : dy + m.shape[0], dx : dx + m.shape[1]] for dy in range(3) for dx in range(3))
+
+
 def detect_agent(frames: np.ndarray) -> np.ndarray:
     """The agent's centre, (N, 2) px, in (N, S, S, 3) uint8 frames; NaN where less than a third
     of its disc shows, or where the frame holds more blue than four discs (not a PushT frame: the
@@ -40,7 +61,7 @@ def detect_agent(frames: np.ndarray) -> np.ndarray:
     size = frames.shape[1]
     r = AGENT_RADIUS * size / WORLD_PX
     blue = _blue(frames)
-    found = blobs.centroid(blue, min_mass=np.pi * r * r / 3, window=2 * r + 1)
+    found = _centroid(blue, min_mass=np.pi * r * r / 3, window=2 * r + 1)
     found[blue.sum((1, 2)) > 4 * np.pi * r * r] = np.nan
     return found
 
@@ -48,7 +69,7 @@ def detect_agent(frames: np.ndarray) -> np.ndarray:
 def detect_block(frames: np.ndarray) -> np.ndarray:
     """The T's area centroid, (N, 2) px; NaN where less than half of it shows."""
     size = frames.shape[1]
-    return blobs.centroid(_gray(frames), min_mass=0.5 * BLOCK_AREA * (size / WORLD_PX) ** 2, window=None)
+    return _centroid(_gray(frames), min_mass=0.5 * BLOCK_AREA * (size / WORLD_PX) ** 2, window=None)
 
 
 def block_centroid(block_pose: np.ndarray) -> np.ndarray:

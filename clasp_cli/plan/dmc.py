@@ -1,6 +1,6 @@
 """Visual servoing in DeepMind Control's reacher (`clasp servo --dataset dmc`): bring the fingertip to
 where a goal image shows it. CEM plans over z (the labeled baselines: over torques), the cost is the
-distance between the fingertips in the last predicted frame and in the goal (their colour blob),
+distance between the fingertips in the last predicted frame and in the goal (the ruler's),
 and the torques executed are MLP_act(z*), each held for the data's action repeat.
 """
 

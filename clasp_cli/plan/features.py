@@ -7,7 +7,8 @@ predicted frame and of the goal (paper App. C uses VGG16).
   (torchvision's layout, `features.N.weight`; .pth or .safetensors), built without torchvision;
 - `agent`: PushT's agent position, read by its colour detector (perceive/pusht.py); the cost is then
   the distance between the positions in px, and a frame that lost the agent costs the frame's side;
-- `fingertip`: DeepMind Control reacher's fingertip, its colour blob (perceive/dmc.py), the same way.
+- `fingertip`: DeepMind Control reacher's fingertip, where the ruler's fit of the arm puts it
+  (perceive/dmc.py; 15 ms a frame), the same way.
 """
 
 from __future__ import annotations
@@ -24,12 +25,12 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.tensors import to_frames
-from clasp_cli.perceive.dmc import detect_fingertip
+from clasp_cli.perceive.dmc import read_fingertip
 from clasp_cli.perceive.pusht import detect_agent
 
 VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
 # Costs that are a distance between positions a detector reads (px), by name.
-POSITIONS = {"agent": detect_agent, "fingertip": detect_fingertip}
+POSITIONS = {"agent": detect_agent, "fingertip": read_fingertip}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 

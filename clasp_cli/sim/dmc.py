@@ -36,7 +36,6 @@ ARM_LENGTH = 0.12
 HAND_LENGTH = 0.12  # wrist to the fingertip's centre
 ARM_HEIGHT = 0.01
 WRIST_LIMIT = np.radians(160.0)
-TIP_RADIUS = 0.01  # the fingertip's sphere
 CONTROL_SECONDS = 0.02  # one control step of the suite's reacher
 # Control steps a frame holds its action for: 3.2 px of fingertip motion a 64-px frame, R² 0.81 of
 # the joints' change from the action (benchmarks/dmc_motion.py), and 10 frames a second.
