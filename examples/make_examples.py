@@ -2,7 +2,9 @@
 variants' examples/backgrounds/ and examples/agents/ (donor.mp4, recipient.png, labels.json;
 backgrounds also start.png, goal.png and the goal's background.png for servo), and PushT's
 pusht-start.png and pusht-goal.png (the env's start for seed 11, and where 8 random moves take the
-agent from it; needs the .[pusht] extra).
+agent from it; needs the .[pusht] extra), and DeepMind Control's dmc-start.png and dmc-goal.png (the
+env's start for seed 3, and the frame 10 random torques take the arm to, as gen-data dmc makes an
+episode; needs the .[dmc] extra).
 
 The plain four are rendered by `clasp gen-data` (plain variant, seed 2026): the donor is a 10-step
 test sequence, the recipient another sequence's first frame, and the goal lies 5 actions after
@@ -129,6 +131,16 @@ def pusht_examples() -> None:
         write_image(HERE / "pusht-goal.png", world.render())
 
 
+def dmc_examples() -> None:
+    from clasp_cli.sim.dmc import DMCWorld, explore
+
+    with DMCWorld("reacher-easy", 64) as world:
+        frames = explore(world, 3, 11)["frames"]
+    write_image(HERE / "dmc-start.png", frames[0])
+    write_image(HERE / "dmc-goal.png", frames[-1])
+
+
 if __name__ == "__main__":
     main()
     pusht_examples()
+    dmc_examples()

@@ -84,6 +84,8 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
         config["data"].setdefault("counts", manifest["counts"])  # runs older than the field
     elif Path(config["data"]["root"]).resolve() != data.resolve():  # video clasp did not make: its folder
         sys.exit(f"{run} was not trained on {data}")
+    elif (data / "meta" / "info.json").is_file():  # a LeRobot dataset: its frame rate (runs older than the field)
+        config["data"].setdefault("fps", json.loads((data / "meta" / "info.json").read_text())["fps"])
     (dst / "config.json").write_text(json.dumps(portable(config), indent=2) + "\n")
     trainer = json.loads((run / "last" / "trainer.json").read_text())
     log = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]

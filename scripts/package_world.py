@@ -44,13 +44,15 @@ def main() -> None:
         ap.add_argument(f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model")
     ap.add_argument("--maps", type=Path, required=True, help="folder for the 10- and all-episode map copies")
     ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
+    ap.add_argument("--beside", default="the three runs side by side on the 2 cores (AMD EPYC)",
+                    help="how the runs shared the machine")  # fmt: skip
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
     world = WORLDS[args.world]
     prefix, labels = world["prefix"], world["labels"]
     data = str(args.data)
-    beside = "the three runs side by side on the 2 cores (AMD EPYC)"
+    beside = args.beside
     info = {}
     for kind in ("clasp", "baseline", "supervised"):
         run = copy_run(getattr(args, kind), f"{prefix}-{kind}", args.data)
