@@ -13,8 +13,7 @@ import json
 
 import numpy as np
 
-from clasp_cli.perceive.dmc import px_per_m
-from clasp_cli.sim.dmc import DMCWorld, explore, fingertip
+from clasp_cli.sim.dmc import DMCWorld, explore, fingertip, px_per_m
 
 
 def r2(x: np.ndarray, y: np.ndarray) -> float:

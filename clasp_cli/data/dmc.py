@@ -19,7 +19,6 @@ import numpy as np
 from clasp_cli.data.lerobot_write import write_v3
 from clasp_cli.data.staging import SYNTHETIC_MARK, staged_out
 from clasp_cli.media import write_video
-from clasp_cli.perceive.dmc import px_per_m
 from clasp_cli.progress import progress_bar
 from clasp_cli.sim.dmc import (
     ACTION_NAMES,
@@ -31,6 +30,7 @@ from clasp_cli.sim.dmc import (
     choose_gl,
     explore,
     fingertip,
+    px_per_m,
 )
 
 VIDEO_KEY = "observation.image"

@@ -18,13 +18,11 @@ import functools
 import numpy as np
 
 from clasp_cli.sim.dmc import (
-    ARM_HEIGHT,
     ARM_LENGTH,
-    CAMERA_FOVY_DEG,
-    CAMERA_HEIGHT,
     HAND_LENGTH,
     WRIST_LIMIT,
     fingertip,
+    px_per_m,
 )
 
 # A frame whose best fit covers less than this mean armness along the links shows no arm (a frame
@@ -38,12 +36,6 @@ MAX_ARM_SHARE = 0.08
 HIDDEN = 0.5  # what a sample point under the target scores: unknown, between floor (0) and arm (1)
 _COARSE, _FINE = np.radians(4.0), (np.radians(0.5), np.radians(0.1))
 _ALONG = 12  # sample points a link
-
-
-def px_per_m(size: int) -> float:
-    """Pixels a metre on the arm's plane in a frame of `size` px: the camera's focal length over
-    the plane's depth below it."""
-    return (size / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT)
 
 
 def to_px(xy: np.ndarray, size: int) -> np.ndarray:

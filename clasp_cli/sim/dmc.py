@@ -157,6 +157,12 @@ class DMCWorld:
         self.close()
 
 
+def px_per_m(size: int) -> float:
+    """Pixels a metre on the arm's plane in a frame of `size` px from the fixed camera: its focal
+    length over the plane's depth below it."""
+    return (size / 2) / np.tan(np.radians(CAMERA_FOVY_DEG) / 2) / (CAMERA_HEIGHT - ARM_HEIGHT)
+
+
 def fingertip(angles: np.ndarray) -> np.ndarray:
     """Forward kinematics: joint angles (..., 2) rad → the fingertip on the plane (..., 2), m."""
     a = np.asarray(angles, np.float64)
