@@ -507,18 +507,15 @@ def train_cmd(
             said.append(f"clasp: data: {data or 'the run’s own'}")
         said.append(f"clasp: run folder: {out}")
 
-    def announce() -> None:
-        for line in said:
+    if data is None and not resume:
+        for line in said:  # before the render, which takes minutes
             typer.echo(line, err=True)
         said.clear()
-
-    if data is None and not resume:
-        announce()  # before the render, which takes minutes
         data = default_dataset()
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, skips=skips, camera=camera, labels=labels,
-        output=output, motion_weight=motion_weight, announce=announce,
+        output=output, motion_weight=motion_weight, announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)
 

@@ -13,7 +13,6 @@ import os
 import random
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -281,7 +280,7 @@ def train(
     labels: str | None = None,
     output: str | None = None,
     motion_weight: float | None = None,
-    announce: Callable[[], None] | None = None,
+    announce: tuple[str, ...] = (),
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics and what the data was (for video
     clasp did not make, its clip cache).
@@ -290,7 +289,8 @@ def train(
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `skips` None: decoder skips for textured scenes (the backgrounds
     variant, BAIR, video clasp did not make), the paper's choice; a uniform background needs none.
-    `announce` is called once the data and configuration are checked, before training starts.
+    `announce`: lines written to stderr once the data and configuration are checked, before training
+    starts (where a refusal would have been the only line).
     `output`, `motion_weight` None: moved frames and a motion-weighted reconstruction for video
     clasp did not draw (UNDRAWN), the model configuration's elsewhere.
     `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM
@@ -343,8 +343,9 @@ def train(
     train_step = _Step(net, model, opt, train_cfg, dev, last)
     config = {"train": train_cfg.to_dict(), "preset": preset_name, "data": {**ds.describe(), **action_range}}
     is_main = rank == 0
-    if announce is not None and is_main:
-        announce()
+    if is_main:
+        for line in announce:
+            print(line, file=sys.stderr)
 
     def save() -> None:
         # Every rank's RNG and sampler state, so that a resumed run continues each shard.

@@ -136,8 +136,9 @@ def test_both_model_families_implement_the_planning_interface() -> None:
         (ForwardInverse(ModelConfig(**TINY, kind="agrawal")).eval(), torch.rand(6, 3) * 40),
     ):
         state = model.observe(x)
-        phi, decode = model.imagine(state, drive, lambda f, m=model: m.encoder(f)[0])
-        assert phi.shape == (6, 16)
+        last, decode = model.imagine(state, drive)
+        phi = model.encoder(last)[0] if model.imagines_frames else last
+        assert phi.shape == (6, 16) and (last.shape == (6, 3, 64, 64)) is model.imagines_frames
         if decode is not None:
             assert decode(2).shape == (3, 3, 64, 64)
 

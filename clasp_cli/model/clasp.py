@@ -12,7 +12,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
-from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
@@ -302,21 +301,19 @@ class CLASP(WorldModel):
         return self.condition(frames, cond_latents)
 
     @torch.no_grad()
-    def imagine(
-        self, state: Conditioning, latents: torch.Tensor, features: nn.Module
-    ) -> tuple[torch.Tensor, Callable[[int], torch.Tensor]]:
-        """M rollouts (latents (M, K, z_dim)) from one observation: the cost features of each last
-        predicted frame (M, D), and a function that decodes rollout i's frames (K, 3, S, S).
+    def imagine(self, state: Conditioning, latents: torch.Tensor) -> tuple[torch.Tensor, Callable[[int], torch.Tensor]]:
+        """M rollouts (latents (M, K, z_dim)) from one observation: each one's last predicted frame
+        (M, 3, S, S), and a function that decodes rollout i's frames (K, 3, S, S).
 
-        The frame is decoded and its features taken: the generator's own output is trained only
+        The frame is decoded for the planner to score: the generator's own output is trained only
         through the decoder, not to match the encoder's, and scoring it against the goal's encoding
         directly failed (docs/benchmarks.md)."""
         g = self.rollout_from(state, latents)
         if self.moves:  # each frame moves the one before: all of them are made
             x = self.render(state, g)
-            return features(x[:, -1]), lambda i: x[i]
-        phi = features(self.render(state, g[:, -1:])[:, 0])  # only the last frame is scored
-        return phi, lambda i: self.render(state, g[i : i + 1])[0]
+            return x[:, -1], lambda i: x[i]
+        last = self.render(state, g[:, -1:])[:, 0]  # only the last frame is scored
+        return last, lambda i: self.render(state, g[i : i + 1])[0]
 
     @torch.no_grad()
     def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,6 @@ feature space and scores the last features against the goal's (no image is ever 
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
@@ -62,8 +61,10 @@ class ForwardInverse(WorldModel):
         """φ of the current (last) observed frame of (1, K, 3, S, S): forward rollouts start there."""
         return self.features(frames[:, -1])
 
+    imagines_frames = False  # its rollouts stay in φ: nothing is decoded
+
     @torch.no_grad()
-    def imagine(self, state: torch.Tensor, actions: torch.Tensor, features: nn.Module) -> tuple[torch.Tensor, None]:
+    def imagine(self, state: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, None]:
         """M rollouts of actions (M, K) in degrees: the last features (M, g_dim), in the space of φ
         (the cost must be `encoder`), and no frames (nothing is decoded)."""
         return self.rollout_features(state.expand(len(actions), -1), actions), None

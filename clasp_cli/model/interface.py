@@ -11,6 +11,10 @@ class WorldModel(nn.Module):
     """`loss` trains it (forward is the loss, so DistributedDataParallel wraps it); `observe` and
     `imagine` are what the CEM planner drives (plan/cem.py)."""
 
+    # What `imagine` gives of each rollout's last step: a frame (the video models), which the planner
+    # scores with its cost features, or the model's own features of it (the forward model).
+    imagines_frames = True
+
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -22,9 +26,10 @@ class WorldModel(nn.Module):
         """The state every rollout of a plan starts from, encoded once from the observed frames."""
         raise NotImplementedError
 
-    def imagine(self, state: object, drive: torch.Tensor, features: nn.Module) -> tuple[torch.Tensor, object]:
-        """M rollouts from one state: the cost features of each last step (M, D), and a function that
-        decodes rollout i's frames (None where the model predicts no frames)."""
+    def imagine(self, state: object, drive: torch.Tensor) -> tuple[torch.Tensor, object]:
+        """M rollouts from one state: each one's last step (frames (M, 3, S, S), or features (M, D)
+        where `imagines_frames` is False), and a function that decodes rollout i's frames (None
+        where the model predicts no frames)."""
         raise NotImplementedError
 
     def forward(

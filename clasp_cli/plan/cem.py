@@ -126,7 +126,8 @@ class Planner:
         mu, sigma = self._start(k)
         for _ in range(cfg.iterations):
             x = mu + sigma * self._noise((cfg.samples, *mu.shape))
-            phi, decode = self.model.imagine(state, self._drive(x), self.features)
+            last, decode = self.model.imagine(state, self._drive(x))
+            phi = self.features(last) if self.model.imagines_frames else last
             cost = self.features.distance(phi, goal_features)
             order = torch.argsort(cost)
             elite = x[order[: cfg.elites]]
