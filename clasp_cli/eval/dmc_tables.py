@@ -17,7 +17,7 @@ import numpy as np
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.data.dmc import dataset_repeat, dataset_task
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.latent import linear_r2, posterior_means, probe_report
+from clasp_cli.eval.latent import FOLDS, linear_r2, posterior_means, probe_report
 from clasp_cli.eval.plots import pca_figure
 from clasp_cli.eval.pusht_tables import STRIP_CLIPS, clip_strip, error_stats
 from clasp_cli.eval.tables import model_row, model_rows
@@ -239,6 +239,18 @@ def probe_sets(clips: DMCClips, n: int, seed: int) -> dict:
     }
 
 
+def z_r2(x: np.ndarray, mu: np.ndarray) -> float:
+    """Two-fold linear R² of z (n, d) from x, pooled over z's dimensions (weighted by their spread,
+    as the PCA is: an unused, nearly constant dimension does not count)."""
+    xa = np.concatenate([x, np.ones((len(x), 1))], 1)
+    res = tot = 0.0
+    for tr, te in FOLDS:
+        w, *_ = np.linalg.lstsq(xa[tr], mu[tr], rcond=None)
+        res += float(((mu[te] - xa[te] @ w) ** 2).sum())
+        tot += float(((mu[te] - mu[te].mean(0)) ** 2).sum())
+    return 1.0 - res / max(tot, 1e-12)
+
+
 def momentum_probes(model: CLASP, mu: np.ndarray, probes: dict) -> dict:
     """What z carries besides the probes of probe_report: linear R² of z from the torques, from the
     previous frame's motion and from both (a z that is the torque is explained by the first alone),
@@ -250,9 +262,9 @@ def momentum_probes(model: CLASP, mu: np.ndarray, probes: dict) -> dict:
         sampled = read_latents(model, to_tensor(probes["frames"], device), "sample")[:, 0].cpu().numpy()
     u, prev = probes["torques"], probes["previous_motion"]
     return {
-        "linear_r2_z_from_torques": round(linear_r2(u, mu), 4),
-        "linear_r2_z_from_previous_motion": round(linear_r2(prev, mu), 4),
-        "linear_r2_z_from_both": round(linear_r2(np.concatenate([u, prev], 1), mu), 4),
+        "linear_r2_z_from_torques": round(z_r2(u, mu), 4),
+        "linear_r2_z_from_previous_motion": round(z_r2(prev, mu), 4),
+        "linear_r2_z_from_both": round(z_r2(np.concatenate([u, prev], 1), mu), 4),
         "linear_r2_torques_from_sample": round(linear_r2(sampled.astype(np.float64), u), 4),
         "linear_r2_motion_from_z": round(linear_r2(mu, probes["motion"]), 4),
     }
@@ -326,6 +338,12 @@ def evaluate_transplant_dmc(
         "units": f"px of {size}-px frames",
         "probe_pairs": int(len(probes["torques"])),
         "probes": "posterior means; u = the torques; pose = cos, sin of both joints before the step",
+        # What the truth allows: z is read from two frames, which show the joints' change, not the
+        # velocity before it; the torques follow from that change only as far as these say.
+        "linear_r2_torques_from_true_motion": round(linear_r2(probes["motion"], probes["torques"]), 4),
+        "linear_r2_torques_from_true_motion_and_previous": round(
+            linear_r2(np.concatenate([probes["motion"], probes["previous_motion"]], 1), probes["torques"]), 4
+        ),
         "rows": rows,
         "markdown": transplant_markdown(rows),
         **({"plot": str(plot)} if plot else {}),
