@@ -133,3 +133,18 @@ def test_packaged_configs_name_their_data_not_a_machines_folders() -> None:
         data = json.loads(path.read_text())["data"]
         assert "/" not in data["root"] and "cache" not in data, (path, data["root"])
         assert data.get("sha256"), path
+
+
+def test_the_readmes_dmc_servo_runs_as_typed(tmp_path: Path) -> None:
+    """`clasp servo --dataset dmc --goal examples/dmc-goal.png --seed 3` with the packaged CLASP:
+    its JSON holds the executed torques, the action repeat, the seed and the final joint state."""
+    pytest.importorskip("dm_control", reason="DeepMind Control needs the .[dmc] extra")
+    res = runner.invoke(app, ["servo", "--dataset", "dmc", "--goal", str(EXAMPLES / "dmc-goal.png"), "--seed", "3",
+                              "--out", str(tmp_path / "servo.mp4")])  # fmt: skip
+    if res.exit_code == 2 and "cannot render headless" in res.output:
+        pytest.skip(res.output)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["checkpoint"].endswith("dmc-reacher-clasp") and doc["seed"] == 3 and doc["action_repeat"] == 5
+    assert len(doc["torques"]) >= 1 and len(doc["final_state"]) == 4 and not doc["notes"]
+    assert doc["final_distance_px"] < doc["start_distance_px"]  # the example ends nearer its goal
