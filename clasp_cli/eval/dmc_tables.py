@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.data.dmc import dataset_repeat, dataset_task
@@ -255,8 +256,6 @@ def momentum_probes(model: CLASP, mu: np.ndarray, probes: dict) -> dict:
     """What z carries besides the probes of probe_report: linear R² of z from the torques, from the
     previous frame's motion and from both (a z that is the torque is explained by the first alone),
     of the torques from a sample of q(z), and of this frame's joint motion from z."""
-    import torch
-
     device = next(model.parameters()).device
     with torch.no_grad():
         sampled = read_latents(model, to_tensor(probes["frames"], device), "sample")[:, 0].cpu().numpy()
