@@ -242,6 +242,7 @@ Force = Annotated[
     bool, typer.Option("--force", help="Replace output files that exist (never inputs or packaged files).")
 ]
 Seed = Annotated[int, typer.Option(metavar="N", help="Random seed.")]
+Task = Annotated[DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")]
 Checkpoints = Annotated[
     Optional[list[str]],
     typer.Option(
@@ -274,9 +275,7 @@ def gen_data(
             "LeRobot v3.0 datasets (pip install '.[pusht]' / '.[dmc]'); bair: small synthetic files in BAIR's format.",
         ),
     ] = "reacher",
-    task: Annotated[
-        DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")
-    ] = "reacher-easy",
+    task: Task = "reacher-easy",
     action_repeat: Annotated[
         int,
         typer.Option(
@@ -809,9 +808,7 @@ def servo_cmd(
             "(torques; pip install '.[dmc]').",
         ),
     ] = "reacher",
-    task: Annotated[
-        DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")
-    ] = "reacher-easy",
+    task: Task = "reacher-easy",
     seed: Seed = 0,
     device: Device = "auto",
     json_out: JsonOut = None,

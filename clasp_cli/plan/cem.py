@@ -16,11 +16,23 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.tensors import to_frames, to_tensor
 from clasp_cli.plan.features import Features
+
+
+def vector_range(doc: dict, what: str, example: str) -> tuple[np.ndarray, np.ndarray]:
+    """The per-component bounds of the 2-D actions a checkpoint was grounded (or trained) on; one
+    clear line where its actions are not `what` (a world's 2-D actions; `example`: its checkpoint)."""
+    if "action_range" not in doc:
+        raise ClaspError(f"this checkpoint's actions are not {what}: give a checkpoint of that world ({example})")
+    low, high = (np.asarray(b, np.float64) for b in doc["action_range"])
+    if low.shape != (2,):
+        raise ClaspError(f"this checkpoint's actions have {low.size} numbers; {what} have 2")
+    return low, high
 
 
 @dataclass

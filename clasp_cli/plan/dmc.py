@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError
 from clasp_cli.model.checkpoint import read_config
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
-from clasp_cli.plan.cem import CEMConfig, Planner
+from clasp_cli.plan.cem import CEMConfig, Planner, vector_range
 from clasp_cli.plan.features import Features
 from clasp_cli.sim.dmc import ACTION_REPEAT, CONTROL_SECONDS
 
@@ -29,12 +28,7 @@ MAX_STEPS = 30
 
 def torque_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
     """The per-torque bounds a checkpoint was grounded (or trained) on."""
-    if "action_range" not in doc:
-        raise ClaspError("this checkpoint has no torques: give a DeepMind Control checkpoint (dmc-reacher-clasp)")
-    low, high = (np.asarray(b, np.float64) for b in doc["action_range"])
-    if low.shape != (2,):
-        raise ClaspError(f"this checkpoint's actions have {low.size} numbers; the reacher's torques have 2")
-    return low, high
+    return vector_range(doc, "the reacher's torques", "dmc-reacher-clasp")
 
 
 def dmc_planner(

@@ -11,22 +11,16 @@ import math
 import numpy as np
 
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
-from clasp_cli.plan.cem import CEMConfig, Planner
+from clasp_cli.plan.cem import CEMConfig, Planner, vector_range
 from clasp_cli.plan.features import Features
 
 
 def move_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
     """The per-axis bounds of the moves a checkpoint was grounded (or trained) on, env units."""
-    if "action_range" not in doc:
-        raise ClaspError("this checkpoint's actions are not PushT's 2-D moves: give a PushT checkpoint (pusht-clasp)")
-    low, high = (np.asarray(b, np.float64) for b in doc["action_range"])
-    if low.shape != (2,):
-        raise ClaspError(f"this checkpoint's actions have {low.size} numbers; PushT's moves have 2 (dx, dy)")
-    return low, high
+    return vector_range(doc, "PushT's 2-D moves (dx, dy)", "pusht-clasp")
 
 
 def pusht_planner(
