@@ -80,7 +80,7 @@ TrainDatasetChoice = Literal["reacher", "bair", "lerobot", "videos"]
 ModelChoice = Literal["clasp", "baseline", "supervised", "agrawal"]
 PresetChoice = Literal["cpu", "paper", "paper-bair"]
 ObjectiveChoice = Literal["clasp", "paper"]
-OutputChoice = Literal["draw", "move"]
+OutputChoice = Literal["draw", "move", "carry"]
 PrecisionChoice = Literal["auto", "fp32", "bf16"]
 SplitChoice = Literal["test", "train"]
 ReadingChoice = Literal["mean", "active", "sample"]
@@ -439,9 +439,10 @@ def train_cmd(
     output: Annotated[
         Optional[OutputChoice],
         typer.Option(
-            metavar="draw|move",
+            metavar="draw|move|carry",
             help="How frames are predicted: drawn from the model's state, or the previous frame's pixels "
-            "moved (for agents small in the image; default: move for video clasp did not draw).",
+            "moved (composited by masks) or carried (picked up where they are) (for agents small in the "
+            "image; default: move for video clasp did not draw).",
         ),
     ] = None,
     motion_weight: Annotated[

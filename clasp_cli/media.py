@@ -89,41 +89,43 @@ def _write_mp4(path: Path, frames: np.ndarray, fps: float) -> None:
 
 
 def _lzw(indices: np.ndarray, min_size: int) -> bytes:
-    """GIF's variable-width LZW code of a frame's palette indices (clear code first, end code last)."""
+    """GIF's variable-width LZW code of a frame's palette indices (clear code first, end code last).
+    A string in the table is keyed by its prefix's code and its last index, one int (no tuples)."""
     clear, end = 1 << min_size, (1 << min_size) + 1
     out, acc, nbits, size = bytearray(), 0, 0, min_size + 1
-
-    def emit(code: int) -> None:
-        nonlocal acc, nbits
-        acc |= code << nbits
-        nbits += size
-        while nbits >= 8:
-            out.append(acc & 0xFF)
-            acc >>= 8
-            nbits -= 8
-
-    table: dict[tuple[int, ...], int] = {(i,): i for i in range(clear)}
+    table: dict[int, int] = {}
     nxt = end + 1
-    emit(clear)
+    codes = [clear]
+    widths = [size]
     data = indices.tolist()
-    w: tuple[int, ...] = (data[0],)
+    w = data[0]
     for k in data[1:]:
-        wk = (*w, k)
-        if wk in table:
-            w = wk
+        key = (w << 8) | k
+        code = table.get(key)
+        if code is not None:
+            w = code
             continue
-        emit(table[w])
+        codes.append(w)
+        widths.append(size)
         if nxt < 4096:
-            table[wk] = nxt
+            table[key] = nxt
             nxt += 1
             if nxt > (1 << size) and size < 12:
                 size += 1
         else:  # the table is full: start a new one
-            emit(clear)
-            table, nxt, size = {(i,): i for i in range(clear)}, end + 1, min_size + 1
-        w = (k,)
-    emit(table[w])
-    emit(end)
+            codes.append(clear)
+            widths.append(size)
+            table, nxt, size = {}, end + 1, min_size + 1
+        w = k
+    codes += [w, end]
+    widths += [size, size]
+    for code, width in zip(codes, widths, strict=True):
+        acc |= code << nbits
+        nbits += width
+        while nbits >= 8:
+            out.append(acc & 0xFF)
+            acc >>= 8
+            nbits -= 8
     if nbits:
         out.append(acc & 0xFF)
     return bytes(out)
@@ -133,7 +135,9 @@ def _write_gif(path: Path, frames: np.ndarray, fps: float) -> None:
     """A looping GIF89a with one global palette: the frames' own colours when there are at most
     256 (every pixel exact), else a median-cut palette without dithering. Every frame is kept,
     a repeated one too (GIF writers that merge them change a video's length)."""
-    colours, index = np.unique(frames.reshape(-1, 3), axis=0, return_inverse=True)
+    rgb = frames.reshape(-1, 3).astype(np.uint32)  # one int a colour: a 1-D sort, not np.unique's rows
+    keys, index = np.unique((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2], return_inverse=True)
+    colours = np.stack([keys >> 16, (keys >> 8) & 0xFF, keys & 0xFF], axis=1).astype(np.uint8)
     if len(colours) > 256:
         stacked = Image.fromarray(frames.reshape(-1, *frames.shape[2:]))
         quantised = stacked.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)

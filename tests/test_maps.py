@@ -19,7 +19,7 @@ def synthetic(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def test_maps_learn_both_directions_and_survive_a_round_trip(tmp_path: Path) -> None:
     z, u = synthetic(2000, 0)
-    maps = fit_maps(z, u, MapFit(steps=1500))
+    maps = fit_maps(z, u, MapFit(steps=800))
     z_te, u_te = synthetic(500, 1)
     err = map_errors(maps, z_te, u_te)
     assert err["act_mean_abs_err_deg"] < 1.5

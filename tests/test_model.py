@@ -167,7 +167,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
 
 
 @pytest.mark.parametrize("kind", ["clasp", "supervised"])
-@pytest.mark.parametrize("output", ["draw", "move"])
+@pytest.mark.parametrize("output", ["draw", "move", "carry"])
 def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str) -> None:
     """The conditioning transitions are read once (Conditioning.state); every rollout from them
     must predict what unrolling the whole sequence would."""
@@ -197,13 +197,38 @@ def test_the_pixel_mover_moves_a_pixel_by_its_kernels_offset_and_copies_where_th
         taps[0, :, 6] = 30.0  # along x, tap 6 of 0..8 reads two pixels to the right: a move 2 px left
         taps[1, :, 3] = 30.0  # along y, tap 3 reads one pixel up: a move 1 px down
         mover.head.bias.copy_(taps.flatten())
-    pick = torch.zeros(1, 3 + mover.masks, 16, 16)
+    pick = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
     pick[:, 3 + 1] = 50.0  # the first kernel's mask everywhere
     moved = mover(pick, torch.zeros(1, 8), prev)
     assert (moved[0, 0] > 0.5).nonzero().tolist() == [[6, 3]]
-    pick = torch.zeros(1, 3 + mover.masks, 16, 16)
+    pick = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
     pick[:, 3] = 50.0  # the copy mask: the previous frame as it was
     torch.testing.assert_close(mover(pick, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
+
+
+def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_were() -> None:
+    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=True)
+    prev = torch.full((1, 3, 16, 16), 0.5)
+    prev[0, :, 5, 5] = 1.0
+    with torch.no_grad():
+        mover.head.weight.zero_()
+        taps = torch.full((2, 1, 9), -30.0)
+        taps[0, :, 6] = 30.0  # 2 px left
+        taps[1, :, 3] = 30.0  # 1 px down
+        mover.head.bias.copy_(taps.flatten())
+    assert mover.mask_bias == (-4.0, -4.0)
+    decoded = torch.zeros(1, 3 + 2, 16, 16)
+    decoded[:, :3] = 0.25  # what the decoder draws: a floor darker than the frame's
+    decoded[:, 3] = -50.0
+    decoded[:, 3, 5, 5] = 50.0  # pick up the bright pixel only
+    decoded[:, 4] = -50.0  # draw over nothing
+    with torch.no_grad():
+        out = mover(decoded, torch.zeros(1, 8), prev)[0, 0]
+    assert float(out[6, 3]) == pytest.approx(1.0)  # carried
+    assert float(out[5, 5]) == pytest.approx(0.25)  # its old place: drawn anew
+    assert float(out[10, 10]) == pytest.approx(0.5)  # the rest: the frame as it was
+    decoded[:, 3] = -50.0  # nothing picked up: the previous frame as it was
+    torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

@@ -133,7 +133,8 @@ def _free_port() -> int:
 
 def test_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) -> None:
     """Two ranks started as torchrun starts them (RANK, WORLD_SIZE and the rendezvous in the
-    environment; the launcher itself adds only a third torch import)."""
+    environment; the launcher itself adds only a third torch import). Each trains 2 steps, then
+    resumes the run from its folder to 3 in the same process: a torch import a rank, not two."""
     script = tmp_path / "ddp.py"
     script.write_text(
         "import sys\n"
@@ -141,34 +142,34 @@ def test_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) 
         "from clasp_cli.model.config import ModelConfig, TrainConfig\n"
         "from clasp_cli.train import train\n"
         f"tiny = {TINY!r}\n"
-        "train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=int(sys.argv[3]),"
-        " batch_size=2, log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=1), device='cpu',"
-        " resume=sys.argv[4] == '1', show_progress=False, steps_override=int(sys.argv[3]))\n"
+        "for steps, resume in ((2, False), (3, True)):\n"
+        "    train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=steps, batch_size=2,"
+        " log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=1), device='cpu', resume=resume,"
+        " show_progress=False, steps_override=steps)\n"
     )
     out = tmp_path / "ddp"
-    for steps, resume in [("2", "0"), ("3", "1")]:
-        port = str(_free_port())
-        ranks = [
-            subprocess.Popen(
-                [sys.executable, str(script), str(tiny_plain), str(out), steps, resume],
-                env={
-                    **os.environ,
-                    "OMP_NUM_THREADS": "1",
-                    "RANK": str(r),
-                    "LOCAL_RANK": str(r),
-                    "WORLD_SIZE": "2",
-                    "MASTER_ADDR": "127.0.0.1",
-                    "MASTER_PORT": port,
-                },  # fmt: skip
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-            for r in range(2)
-        ]
-        for proc in ranks:
-            _, err = proc.communicate(timeout=300)
-            assert proc.returncode == 0, err[-2000:]
+    port = str(_free_port())
+    ranks = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(tiny_plain), str(out)],
+            env={
+                **os.environ,
+                "OMP_NUM_THREADS": "1",
+                "RANK": str(r),
+                "LOCAL_RANK": str(r),
+                "WORLD_SIZE": "2",
+                "MASTER_ADDR": "127.0.0.1",
+                "MASTER_PORT": port,
+            },  # fmt: skip
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for r in range(2)
+    ]
+    for proc in ranks:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-2000:]
     trainer = json.loads((out / "last" / "trainer.json").read_text())
     assert trainer["world"] == 2 and len(trainer["ranks"]) == 2
     assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG

@@ -127,7 +127,7 @@ def test_gen_data_where_no_folder_can_be_made_is_one_line(tmp_path: Path) -> Non
 
 def test_an_interrupted_render_keeps_its_chunks_and_the_same_command_goes_on(tmp_path: Path) -> None:
     out = tmp_path / "reacher"
-    args = ["--out", str(out), "--train", "200", "--test", "25", "--seq-len", "4", "--workers", "1"]
+    args = ["--out", str(out), "--train", "100", "--test", "25", "--seq-len", "4", "--workers", "1"]
     cmd = [sys.executable, "-m", "clasp_cli.cli", "gen-data", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     progress = tmp_path / ".reacher.partial" / "progress.json"
@@ -147,7 +147,7 @@ def test_an_interrupted_render_keeps_its_chunks_and_the_same_command_goes_on(tmp
     assert kept >= 2 and not out.exists()
     res = run("gen-data", *args[:-2], "--workers", 2)
     assert res.exit_code == 0, res.output
-    assert f"going on from {kept} of 9 chunks" in res.stderr and "GB" in res.stderr
+    assert f"going on from {kept} of 5 chunks" in res.stderr and "GB" in res.stderr
     resumed = json.loads(res.stdout)
     assert resumed["frames_rendered_now"] < resumed["frames"]
     assert not (tmp_path / ".reacher.partial").exists()

@@ -49,14 +49,21 @@ class CLASP(WorldModel):
         self.cfg = cfg
         self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
         # Moved frames: the decoder reads the previous frame's features (skips) to place its masks.
-        self.moves = cfg.output == "move"
+        self.moves = cfg.output != "draw"
         self.mover = (
-            PixelMover(cfg.g_dim, cfg.move_kernels, cfg.kernel_size, cfg.image_size, cfg.whole_pixel_moves)
+            PixelMover(
+                cfg.g_dim,
+                cfg.move_kernels,
+                cfg.kernel_size,
+                cfg.image_size,
+                cfg.whole_pixel_moves,
+                carry=cfg.output == "carry",
+            )
             if self.moves
             else None
         )
-        masks = self.mover.masks if self.mover is not None else 0
-        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, masks)
+        mask_bias = self.mover.mask_bias if self.mover is not None else ()
+        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
         if cfg.supervised:
             self.action_embed = mlp([cfg.action_dim, 32, cfg.z_dim])
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)

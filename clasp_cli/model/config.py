@@ -14,7 +14,7 @@ from clasp_cli.device import PRECISIONS
 
 Kind = Literal["clasp", "baseline", "supervised", "agrawal"]
 MODEL_KINDS: tuple[str, ...] = get_args(Kind)
-OUTPUTS = ("draw", "move")
+OUTPUTS = ("draw", "move", "carry")
 
 
 @dataclass
@@ -49,7 +49,8 @@ class ModelConfig:
     # How a predicted frame is made. draw: decoded from the generator's state alone (SVG). move: the
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
     # masks that the decoder places from that frame's features (CDNA), so that a small agent moves
-    # as a whole instead of being redrawn from a global state (docs/pusht.md).
+    # as a whole instead of being redrawn from a global state (docs/pusht.md). carry: the kernels
+    # carry what masks pick up where it is in the previous frame, over that frame (model/networks.py).
     output: str = "draw"
     move_kernels: int = 2
     kernel_size: int = 17

@@ -40,13 +40,16 @@ class Encoder(nn.Module):
 class Decoder(nn.Module):
     """CNN_d: g (B, g_dim) → image (B, 3, S, S) in [0, 1]; optional skips from an encoded frame.
 
-    `masks` > 0 adds that many mask logits as channels after the image (B, 3 + masks, S, S): the
-    pixel mover composites with them. The first mask starts favoured (the previous frame copied)."""
+    `mask_bias` adds one mask logit per value as channels after the image (B, 3 + masks, S, S),
+    each starting at that value: the pixel mover composites with them."""
 
-    def __init__(self, image_size: int, widths: tuple[int, ...], g_dim: int, skips: bool, masks: int = 0) -> None:
+    def __init__(
+        self, image_size: int, widths: tuple[int, ...], g_dim: int, skips: bool, mask_bias: tuple[float, ...] = ()
+    ) -> None:
         super().__init__()
         base = base_size(image_size, widths)
         self.skips = skips
+        masks = len(mask_bias)
         rev = list(reversed(widths))
         self.inp = nn.Sequential(
             nn.ConvTranspose2d(g_dim, rev[0], base, 1, 0, bias=False),
@@ -67,9 +70,8 @@ class Decoder(nn.Module):
             else:
                 ups.append(nn.Sequential(nn.ConvTranspose2d(c_in, 3 + masks, 4, 2, 1)))
         self.ups = nn.ModuleList(ups)
-        if masks:
-            with torch.no_grad():
-                self.ups[-1][0].bias[3] += COPY_BIAS
+        with torch.no_grad():
+            self.ups[-1][0].bias[3:] += torch.tensor(mask_bias)
 
     def forward(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None = None) -> torch.Tensor:
         x = self.inp(g[:, :, None, None])
@@ -85,12 +87,24 @@ class Decoder(nn.Module):
 # The copy mask's head start: the first prediction is the previous frame (the start state's error)
 # rather than a blur of it, and the masks open where moving pixels pays.
 COPY_BIAS = 3.0
+# Carried frames start with nothing picked up and nothing drawn over (sigmoid(-4) ≈ 0.02): the
+# previous frame as it was.
+CARRY_BIAS = -4.0
 
 
 class PixelMover(nn.Module):
     """Draw by moving pixels, after CDNA (Finn et al. 2016): `kernels` normalised k×k kernels,
-    read from g, each convolved with the previous frame; the decoder's masks then choose per pixel
-    between the previous frame as it was, each moved copy, and the pixels the decoder drew.
+    read from g, each moving the previous frame; masks from the decoder say per pixel what the
+    frame is made of.
+
+    `carry` False (CDNA's compositing): the masks choose per pixel between the previous frame as
+    it was, each moved copy, and the pixels the decoder drew (a softmax). The mask must then
+    say where the object will be, which needs its position and its move together.
+    `carry` True: one mask per kernel picks pixels up from the previous frame, where the object
+    *is* (its colour, read from that frame), and the kernel carries them with their mask, as a
+    layer over the previous frame; where pixels were picked up, the decoder's drawing fills in
+    what was under them; one last mask draws over everything. The object then moves as a whole
+    and the mask needs no knowledge of the move.
 
     A small object moves as a whole, so it costs the decoder only a mask around it, where drawing
     it costs the global state its position to a pixel. Each kernel is separable, a horizontal
@@ -102,10 +116,16 @@ class PixelMover(nn.Module):
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
     agent fades within a few frames (docs/pusht.md)."""
 
-    def __init__(self, g_dim: int, kernels: int, size: int, image_size: int, whole: bool = True) -> None:
+    def __init__(
+        self, g_dim: int, kernels: int, size: int, image_size: int, whole: bool = True, carry: bool = False
+    ) -> None:
         super().__init__()
-        self.kernels, self.size, self.whole = kernels, size, whole
+        self.kernels, self.size, self.whole, self.carry = kernels, size, whole, carry
         self.head = nn.Linear(g_dim, 2 * kernels * size)
+        if carry:  # the pick-up masks also read the previous frame's own pixels: an object's colour
+            self.pick = nn.Conv2d(3, kernels, 3, 1, 1)
+            nn.init.zeros_(self.pick.weight)
+            nn.init.zeros_(self.pick.bias)
         r, s = size // 2, image_size
         band = torch.zeros(size, s, s)  # band[d, src, dst] = 1 where dst reads src at tap d
         dst = torch.arange(s)
@@ -114,9 +134,12 @@ class PixelMover(nn.Module):
         self.register_buffer("band", band, persistent=False)
 
     @property
-    def masks(self) -> int:
-        """The mask channels the decoder adds: the copy, one per kernel, the drawn pixels."""
-        return self.kernels + 2
+    def mask_bias(self) -> tuple[float, ...]:
+        """The decoder's mask channels and where each starts. Composited: the copy, one per kernel,
+        the drawn pixels. Carried: one pick-up per kernel, the drawing over all."""
+        if self.carry:
+            return (CARRY_BIAS,) * (self.kernels + 1)
+        return (COPY_BIAS,) + (0.0,) * (self.kernels + 1)
 
     def forward(self, decoded: torch.Tensor, g: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
         """The frame (B, 3, S, S): `decoded` (B, 3 + masks, S, S) the decoder's image and mask
@@ -127,11 +150,22 @@ class PixelMover(nn.Module):
         if self.whole:  # straight through: whole pixels moved, the softmax's gradient
             w = F.one_hot(w.argmax(-1), k).to(w.dtype) + w - w.detach()
         mx, my = (w @ self.band.view(k, s * s)).view(b, 2, n, 1, s, s).unbind(1)  # (B, n, 1, S, S)
-        # out[i, j] = Σ_d wy[d]·Σ_e wx[e]·prev[i + d − r, j + e − r]: along x, then along y.
-        moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
-        layers = torch.cat([prev[:, None], moved, decoded[:, None, :3]], dim=1)  # (B, n + 2, 3, S, S)
-        masks = decoded[:, 3:].softmax(1)[:, :, None]  # (B, n + 2, 1, S, S)
-        return (masks * layers).sum(1)
+        drawn = decoded[:, :3]
+        if not self.carry:
+            # out[i, j] = Σ_d wy[d]·Σ_e wx[e]·prev[i + d − r, j + e − r]: along x, then along y.
+            moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
+            layers = torch.cat([prev[:, None], moved, drawn[:, None]], dim=1)  # (B, n + 2, 3, S, S)
+            masks = decoded[:, 3:].softmax(1)[:, :, None]  # (B, n + 2, 1, S, S)
+            return (masks * layers).sum(1)
+        alpha = (decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid()[:, :, None]  # (B, n, 1, S, S)
+        layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
+        moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
+        kept = (1 - alpha).prod(1)  # what no kernel picked up stays; the rest is drawn anew
+        out = kept * prev + (1 - kept) * drawn
+        for i in range(n):
+            out = moved[:, i, :3] + (1 - moved[:, i, 3:]) * out
+        over = decoded[:, 3 + n :].sigmoid()
+        return over * drawn + (1 - over) * out
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:

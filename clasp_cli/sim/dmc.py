@@ -9,6 +9,7 @@ What CLASP grounds is that action: the torque pair, as PlaNet and Dreamer see th
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import os
 import subprocess
@@ -44,9 +45,11 @@ STATE_NAMES = ["shoulder", "wrist", "shoulder_velocity", "wrist_velocity"]
 ACTION_NAMES = ["shoulder_torque", "wrist_torque"]
 
 
+@functools.cache
 def _backend_works(name: str) -> bool:
     """Whether MuJoCo renders with `name`, tried in a child process: a backend that fails to load
-    leaves this one unable to try the next."""
+    leaves this one unable to try the next. Once a process (a child takes a second): every world
+    made after the first would otherwise wait for it."""
     probe = "from dm_control import suite; suite.load('reacher', 'easy').physics.render(8, 8, camera_id=0)"
     env = {**os.environ, "MUJOCO_GL": name, "PYOPENGL_PLATFORM": name}
     try:
