@@ -65,10 +65,10 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def _episode(task: tuple[str, int, int, int, int, int]) -> tuple[int, dict]:
-    name, seed, index, length, size, repeat = task
+def _episode(task: tuple[str, int, int, int, int, int, str]) -> tuple[int, dict]:
+    name, seed, index, length, size, repeat, backend = task
     if "world" not in _WORLD:  # one env (and GL context) per worker process
-        _WORLD["world"] = DMCWorld(name, size, repeat)
+        _WORLD["world"] = DMCWorld(name, size, repeat, backend)
     world = _WORLD["world"]
     ep = explore(world, episode_seed(seed, index), length)
     ep[ENV_STATE] = np.repeat(world.target()[None].astype(np.float32), length, axis=0)
@@ -95,7 +95,7 @@ def generate_dmc(
     backend = choose_gl()  # a clear line now where dm_control is missing or MuJoCo cannot render
     n = n_train + n_test
     workers = max(1, min(workers or os.cpu_count() or 1, n))
-    tasks = [(task, seed, i, length, size, repeat) for i in range(n)]
+    tasks = [(task, seed, i, length, size, repeat, backend) for i in range(n)]
     episodes: list[dict | None] = [None] * n
     with staged_out(out, overwrite) as tmp:  # a refused --out is said before anything is rendered
         t0 = time.perf_counter()

@@ -90,12 +90,16 @@ def _suite() -> object:
 
 class DMCWorld:
     """One task's environment, rendering (size, size) frames with the fast settings; a step holds
-    its action for `repeat` control steps."""
+    its action for `repeat` control steps. `backend`: a GL backend the parent process found to
+    work (a data worker's), None: chosen here."""
 
-    def __init__(self, task: str, size: int, repeat: int = ACTION_REPEAT) -> None:
+    def __init__(self, task: str, size: int, repeat: int = ACTION_REPEAT, backend: str | None = None) -> None:
         if task not in TASKS:
             raise ClaspError(f"unknown DeepMind Control task {task!r}: choose {', '.join(TASKS)}")
-        self.backend = choose_gl()  # before dm_control is imported: it picks its GL then
+        if backend:  # no second probe in a worker: its first render still checks the context
+            os.environ["MUJOCO_GL"] = backend
+            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+        self.backend = backend or choose_gl()  # before dm_control is imported: it picks its GL then
         suite = _suite()
         domain, name = TASKS[task]
         self.env = suite.load(domain, name, task_kwargs={"random": 0})
