@@ -442,7 +442,7 @@ def train_cmd(
             metavar="draw|move|carry",
             help="How frames are predicted: drawn from the model's state, or the previous frame's pixels "
             "moved (composited by masks) or carried (picked up where they are) (for agents small in the "
-            "image; default: move for video clasp did not draw).",
+            "image; default: carry for video clasp did not draw).",
         ),
     ] = None,
     motion_weight: Annotated[

@@ -47,7 +47,7 @@ from clasp_cli.signals import StopSignals
 # any video clasp did not draw.
 TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 # Video clasp did not draw, whose agent may be small in the frame (PushT's disc is 12 of 4,096
-# pixels, cheaper to leave out than to draw): frames are predicted by moving the previous one's
+# pixels, cheaper to leave out than to draw): frames are predicted by carrying the previous one's
 # pixels, and the pixels that change weigh 1 + λ (docs/pusht.md).
 UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
@@ -143,7 +143,7 @@ def _new_model_config(
     model_cfg = replace(
         model_cfg,
         skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED,
-        output=output or ("move" if undrawn else model_cfg.output),
+        output=output or ("carry" if undrawn else model_cfg.output),
         motion_weight=motion_weight
         if motion_weight is not None
         else (UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight),
@@ -291,7 +291,7 @@ def train(
     variant, BAIR, video clasp did not make), the paper's choice; a uniform background needs none.
     `announce`: lines written to stderr once the data and configuration are checked, before training
     starts (where a refusal would have been the only line).
-    `output`, `motion_weight` None: moved frames and a motion-weighted reconstruction for video
+    `output`, `motion_weight` None: carried frames and a motion-weighted reconstruction for video
     clasp did not draw (UNDRAWN), the model configuration's elsewhere.
     `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM
     end the step under way, save it and raise Interrupted; `--resume` continues from it exactly.
