@@ -7,6 +7,7 @@ at most 256 colours over all their frames, every pixel is exact.
 
 from __future__ import annotations
 
+import io
 import math
 import struct
 from fractions import Fraction
@@ -88,47 +89,32 @@ def _write_mp4(path: Path, frames: np.ndarray, fps: float) -> None:
         container.mux(stream.encode())
 
 
-def _lzw(indices: np.ndarray, min_size: int) -> bytes:
-    """GIF's variable-width LZW code of a frame's palette indices (clear code first, end code last).
-    A string in the table is keyed by its prefix's code and its last index, one int (no tuples)."""
-    clear, end = 1 << min_size, (1 << min_size) + 1
-    out, acc, nbits, size = bytearray(), 0, 0, min_size + 1
-    table: dict[int, int] = {}
-    nxt = end + 1
-    codes = [clear]
-    widths = [size]
-    data = indices.tolist()
-    w = data[0]
-    for k in data[1:]:
-        key = (w << 8) | k
-        code = table.get(key)
-        if code is not None:
-            w = code
-            continue
-        codes.append(w)
-        widths.append(size)
-        if nxt < 4096:
-            table[key] = nxt
-            nxt += 1
-            if nxt > (1 << size) and size < 12:
-                size += 1
-        else:  # the table is full: start a new one
-            codes.append(clear)
-            widths.append(size)
-            table, nxt, size = {}, end + 1, min_size + 1
-        w = k
-    codes += [w, end]
-    widths += [size, size]
-    for code, width in zip(codes, widths, strict=True):
-        acc |= code << nbits
-        nbits += width
-        while nbits >= 8:
-            out.append(acc & 0xFF)
-            acc >>= 8
-            nbits -= 8
-    if nbits:
-        out.append(acc & 0xFF)
-    return bytes(out)
+def _gif_frame(index: np.ndarray, palette: np.ndarray) -> bytes:
+    """One frame of palette indices (H, W) as GIF image bytes: the descriptor's packed byte, a local
+    colour table, the LZW minimum code size and the code's sub-blocks. Coded by Pillow's C encoder
+    (a single-frame GIF, cut apart), whose table is kept with its code: Pillow may reorder a
+    palette it writes."""
+    img = Image.frombytes("P", index.shape[::-1], np.ascontiguousarray(index).tobytes())
+    img.putpalette(palette.tobytes())
+    buf = io.BytesIO()
+    img.save(buf, "GIF", optimize=False, interlace=False)
+    gif = buf.getvalue()
+    flags = gif[10]
+    table = gif[13 : 13 + (3 << ((flags & 0x07) + 1) if flags & 0x80 else 0)]
+    pos = 13 + len(table)
+    while gif[pos] == 0x21:  # extensions: label, then sub-blocks up to a zero
+        pos += 2
+        while gif[pos]:
+            pos += gif[pos] + 1
+        pos += 1
+    if gif[pos + 9] & 0x80:  # Pillow wrote a local table: that one is the frame's
+        table = gif[pos + 10 : pos + 10 + (3 << ((gif[pos + 9] & 0x07) + 1))]
+        flags = gif[pos + 9]
+    start = pos + 10 + (3 << ((gif[pos + 9] & 0x07) + 1) if gif[pos + 9] & 0x80 else 0)
+    pos = start + 1
+    while gif[pos]:
+        pos += gif[pos] + 1
+    return bytes([0x80 | (flags & 0x07)]) + table + gif[start : pos + 1]
 
 
 def _write_gif(path: Path, frames: np.ndarray, fps: float) -> None:
@@ -151,14 +137,9 @@ def _write_gif(path: Path, frames: np.ndarray, fps: float) -> None:
     out = bytearray(b"GIF89a" + struct.pack("<HHBBB", w, h, 0x80 | (bits - 1), 0, 0) + palette.tobytes())
     out += b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop for ever
     delay = max(1, round(100 / fps))  # hundredths of a second
-    min_size = max(2, bits)
     for f in index:
         out += b"\x21\xf9\x04\x00" + struct.pack("<H", delay) + b"\x00\x00"
-        out += b"\x2c" + struct.pack("<HHHHB", 0, 0, w, h, 0) + bytes([min_size])
-        data = _lzw(f.ravel(), min_size)
-        for i in range(0, len(data), 255):
-            out += bytes([len(data[i : i + 255])]) + data[i : i + 255]
-        out += b"\x00"
+        out += b"\x2c" + struct.pack("<HHHH", 0, 0, w, h) + _gif_frame(f, palette)
     Path(path).write_bytes(bytes(out + b"\x3b"))
 
 

@@ -21,6 +21,8 @@ def test_video_round_trip(tmp_path: Path, suffix: str, tol: float) -> None:
     back = read_frames(path)
     assert back.shape == (4, 32, 32, 3)
     assert np.abs(back.astype(int) - frames()).mean() < tol
+    if suffix == ".gif":  # at most 256 colours: every pixel exact
+        np.testing.assert_array_equal(back, frames())
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left
 
 
