@@ -453,6 +453,14 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
+    posterior_frames: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--posterior-frames/--posterior-encodings",
+            help="q(z) reads the two frames stacked, or their encodings (default: frames for video clasp "
+            "did not draw).",
+        ),
+    ] = None,
     size: Annotated[
         Optional[int], typer.Option(metavar="PX", help="The model's frame size: 64 (default), 96 or 128.")
     ] = None,
@@ -514,8 +522,9 @@ def train_cmd(
         data = default_dataset()
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
-        dataset=dataset, steps_override=steps if resume else None, skips=skips, camera=camera, labels=labels,
-        output=output, motion_weight=motion_weight, announce=tuple(said),
+        dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
+        given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames},
+        announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)
 

@@ -129,25 +129,25 @@ def _resumed_config(
     return model_cfg, train_cfg, doc["data"]
 
 
-def _new_model_config(
-    model_cfg: ModelConfig,
-    ds: Dataset,
-    labeled: int,
-    skips: bool | None,
-    output: str | None,
-    motion_weight: float | None,
-) -> tuple[ModelConfig, dict]:
-    """A new run's model configuration for its data (skips, how frames are made, the motion
-    weight, a labeled model's action units), and the labels' range where it has one."""
-    undrawn = ds.variant in UNDRAWN
-    model_cfg = replace(
-        model_cfg,
-        skips=skips if skips is not None else model_cfg.skips or ds.variant in TEXTURED,
-        output=output or ("carry" if undrawn else model_cfg.output),
-        motion_weight=motion_weight
-        if motion_weight is not None
-        else (UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight),
-    )
+def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
+    """The model fields a new run takes from its data's kind: decoder skips for textured scenes; for
+    video clasp did not draw, carried frames, motion weights and a posterior that reads the frames
+    (CLASP and the baseline: the labeled models have none)."""
+    undrawn = variant in UNDRAWN
+    return {
+        "skips": model_cfg.skips or variant in TEXTURED,
+        "output": "carry" if undrawn else model_cfg.output,
+        "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
+        "posterior_frames": (undrawn and not model_cfg.labeled) or model_cfg.posterior_frames,
+    }
+
+
+def _new_model_config(model_cfg: ModelConfig, ds: Dataset, labeled: int, given: dict) -> tuple[ModelConfig, dict]:
+    """A new run's model configuration for its data (`given`: the fields data_defaults picks, as the
+    user set them, None where not), with a labeled model's action units, and the labels' range
+    where it has one."""
+    picked = data_defaults(model_cfg, ds.variant)
+    model_cfg = replace(model_cfg, **{k: v if given.get(k) is None else given[k] for k, v in picked.items()})
     try:
         model_cfg.check()
     except ValueError as e:
@@ -275,11 +275,9 @@ def train(
     lr_override: float | None = None,
     dataset: str = "reacher",
     steps_override: int | None = None,
-    skips: bool | None = None,
     camera: str | None = None,
     labels: str | None = None,
-    output: str | None = None,
-    motion_weight: float | None = None,
+    given: dict | None = None,
     announce: tuple[str, ...] = (),
 ) -> dict:
     """Train (or resume) a run; returns the last logged metrics and what the data was (for video
@@ -287,12 +285,11 @@ def train(
 
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
-    learning rate from here on. `skips` None: decoder skips for textured scenes (the backgrounds
-    variant, BAIR, video clasp did not make), the paper's choice; a uniform background needs none.
+    learning rate from here on. `given`: the model fields that a new run otherwise takes from its
+    data's kind (data_defaults: skips, output, motion_weight, posterior_frames) as the user set
+    them; None, or a field missing, where the data's kind chooses.
     `announce`: lines written to stderr once the data and configuration are checked, before training
     starts (where a refusal would have been the only line).
-    `output`, `motion_weight` None: carried frames and a motion-weighted reconstruction for video
-    clasp did not draw (UNDRAWN), the model configuration's elsewhere.
     `camera`, `labels`: what is read of a LeRobot dataset (data/lerobot.py). SIGINT and SIGTERM
     end the step under way, save it and raise Interrupted; `--resume` continues from it exactly.
     """
@@ -322,7 +319,7 @@ def train(
     ds = open_dataset(data, dataset, model_cfg.image_size, camera, labels, show_progress and rank == 0)
     if not resume:
         labels_kept = train_cfg.labeled or train_cfg.labeled_in_training
-        model_cfg, action_range = _new_model_config(model_cfg, ds, labels_kept, skips, output, motion_weight)
+        model_cfg, action_range = _new_model_config(model_cfg, ds, labels_kept, given or {})
     check_data(ds, model_cfg)
     torch.manual_seed(train_cfg.seed + rank)
     random.seed(train_cfg.seed + rank)

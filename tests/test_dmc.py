@@ -132,7 +132,7 @@ def test_the_tables_and_servo_run_from_the_cli(dmc: Path, tmp_path: Path, monkey
     with _world() as world:
         write_image(goal, explore(world, 7, 4)["frames"][-1])
     res = run("servo", "--dataset", "dmc", "--goal", goal, "--seed", 7, "--checkpoint", runs["supervised"] / "last",
-              "--out", tmp_path / "servo.mp4", "--samples", 4, "--iterations", 1)  # fmt: skip
+              "--out", tmp_path / "servo.mp4", "--samples", 4, "--iterations", 1, "--control-steps", 2)  # fmt: skip
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["action_repeat"] == 5 and len(doc["torques"]) >= 1 and len(doc["final_state"]) == 4

@@ -139,6 +139,7 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert doc["model"]["skips"] is True  # a scene clasp did not draw: the decoder copies it through skips
     # and carries the previous frame's pixels, with the pixels that change weighed more
     assert doc["model"]["output"] == "carry" and doc["model"]["motion_weight"] == 10.0
+    assert doc["model"]["posterior_frames"] is True  # q(z) reads the frames the move is in
     res = run("fit-map", "--checkpoint", run_dir / "last", "--data", root, "--map-steps", 20, "--heldout", 2)
     assert res.exit_code == 0, res.output
     fit = json.loads(res.stdout)

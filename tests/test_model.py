@@ -39,7 +39,7 @@ def test_composition_decodes_frame_jC_from_frame_0() -> None:
     x = frames(2, 5)
     with torch.no_grad():
         g, skips = m.encode(x)
-        z = m.infer(g)[0]
+        z = m.infer(x, g)[0]
 
         def comp(frames_: torch.Tensor, g_: torch.Tensor) -> float:
             torch.manual_seed(1)
@@ -229,6 +229,23 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     assert float(out[10, 10]) == pytest.approx(0.5)  # the rest: the frame as it was
     decoded[:, 3] = -50.0  # nothing picked up: the previous frame as it was
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
+
+
+def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, output="carry", posterior_frames=True))
+    x = frames(2, 4)
+    with torch.no_grad():
+        m.eval()  # batch norm's running statistics: each pair read on its own
+        g = m.encode(x)[0]
+        before = m.infer(x, g)[0]
+        moved = x.clone()
+        moved[:, 3] = 1.0 - moved[:, 3]  # frame 3 changes: only the pair (2, 3) may read otherwise
+        after = m.infer(moved, g)[0]  # the same encodings: what changes is read from the pixels
+    assert not torch.allclose(before[:, 2], after[:, 2]) and torch.allclose(before[:, :2], after[:, :2])
+    loss, _ = m.train().loss(x, n_cond=2)
+    loss.backward()
+    assert m.pair_encoder.stages[0][0].weight.grad.abs().sum() > 0
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

@@ -42,7 +42,7 @@ def test_readings_of_the_posterior() -> None:
     torch.manual_seed(0)
     m = CLASP(ModelConfig(**TINY)).eval()
     x = torch.rand(2, 4, 3, 64, 64)
-    mu, logvar = m.infer(m.encode(x)[0])
+    mu, logvar = m.infer(x, m.encode(x)[0])
     with torch.no_grad():
         mean, active = read_latents(m, x, "mean"), read_latents(m, x, "active")
         a, b = read_latents(m, x, "sample", seed=3), read_latents(m, x, "sample", seed=3)

@@ -34,8 +34,9 @@ def transitions(model: CLASP, split: Split, n: int, batch: int = 50) -> dict[str
     gen = torch.Generator().manual_seed(0)
     out: dict[str, list] = {"state": [], "mean": [], "std": [], "sample": []}
     for lo in range(0, n, batch):
-        g = model.encode(to_tensor(np.asarray(split.frames[lo : min(n, lo + batch)]), device))[0]
-        mu, logvar = model.infer(g)
+        x = to_tensor(np.asarray(split.frames[lo : min(n, lo + batch)]), device)
+        g = model.encode(x)[0]
+        mu, logvar = model.infer(x, g)
         std = (0.5 * logvar).exp()
         eps = torch.randn(mu.shape, generator=gen).to(device)
         for key, v in (("state", torch.cat([g[:, :-1], g[:, 1:]], -1)), ("mean", mu), ("std", std)):
@@ -152,11 +153,11 @@ def composability(model: CLASP, split: Split, n: int, method: str | None = None)
     c = model.cfg.comp_len
     x = to_tensor(np.asarray(split.frames[:n, : c + 1]), device)
     g = model.encode(x)[0]
-    z = model.infer(g)[0]  # (n, C, z_dim)
+    z = model.infer(x, g)[0]  # (n, C, z_dim)
     nu = model.composer(torch.cat([z[:, 0], z[:, 1]], -1))[0]
     for i in range(2, c):
         nu = model.composer(torch.cat([nu, z[:, i]], -1))[0]
-    direct = model.infer(torch.stack([g[:, 0], g[:, c]], 1))[0][:, 0]
+    direct = model.infer(x[:, [0, c]], g[:, [0, c]])[0][:, 0]
     rel = ((nu - direct).norm(dim=-1) / direct.norm(dim=-1).clamp_min(1e-8)).cpu().numpy()
 
     def decoded(start: int, latent: torch.Tensor, indicator: float) -> np.ndarray:

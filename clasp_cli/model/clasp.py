@@ -68,7 +68,12 @@ class CLASP(WorldModel):
             self.action_embed = mlp([cfg.action_dim, 32, cfg.z_dim])
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         else:
-            self.posterior = GaussianMLP(2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim)
+            self.pair_encoder = (
+                Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
+            )
+            self.posterior = GaussianMLP(
+                cfg.g_dim if cfg.posterior_frames else 2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim
+            )
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
         if cfg.composable and not cfg.supervised:
@@ -132,9 +137,14 @@ class CLASP(WorldModel):
             return plain, plain
         return reconstruction(x_hat, target, motion_weights(target, source, self.cfg.motion_weight)), plain
 
-    def infer(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """q(z_t | x_t, x_{t-1}) for every consecutive pair: (mu, logvar), each (B, T-1, z_dim)."""
-        return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
+    def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings
+        are g (B, T, g_dim): (mu, logvar), each (B, T-1, z_dim)."""
+        if self.pair_encoder is None:
+            return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
+        b, t = frames.shape[:2]
+        pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
+        return self.posterior(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
 
     def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
         """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → the latents that drive
@@ -231,7 +241,7 @@ class CLASP(WorldModel):
             rec, plain = self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
             logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
             return rec, detached({**logs, "loss": rec})
-        mu, logvar = self.infer(g)
+        mu, logvar = self.infer(frames, g)
         z = sample(mu, logvar)
         rec, plain = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
@@ -265,7 +275,7 @@ class CLASP(WorldModel):
         """Posterior means of z for every consecutive frame pair: (B, T-1, z_dim)."""
         if self.cfg.supervised:
             raise ValueError("the supervised model has no latent posterior")
-        return self.infer(self.encode(frames)[0])[0]
+        return self.infer(frames, self.encode(frames)[0])[0]
 
     @torch.no_grad()
     def generate(
@@ -292,7 +302,7 @@ class CLASP(WorldModel):
         elif self.cfg.supervised:
             raise ValueError("the supervised model needs the actions between its conditioning frames")
         else:
-            z = self.infer(g)[0]
+            z = self.infer(cond, g)[0]
         # The transitions between the conditioning frames are the same for every rollout from
         # them: read once here (a plan's 40 rollouts then run only their own steps).
         state = self._unroll(g[:, :-1], z)[1] if z.shape[1] else None

@@ -55,6 +55,11 @@ class ModelConfig:
     move_kernels: int = 2
     kernel_size: int = 17
     whole_pixel_moves: bool = True  # moves by whole pixels: sub-pixel blends blur an agent away
+    # q(z_t | x_t, x_{t-1}) read from the two frames stacked, by an encoder of its own, instead of
+    # from their encodings g. Where frames are carried, the decoder copies what it draws from the
+    # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
+    # the pixels that change between the two frames.
+    posterior_frames: bool = False
     # λ of the reconstruction's weight on the pixels that change between a target frame and the
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.

@@ -33,7 +33,7 @@ def read_latents(model: CLASP, frames: torch.Tensor, reading: str = "mean", seed
     q(z) as `reading` says."""
     if reading not in READINGS:
         raise ClaspError(f"unknown reading {reading!r}: choose one of {', '.join(READINGS)}")
-    mu, logvar = model.infer(model.encode(frames)[0])
+    mu, logvar = model.infer(frames, model.encode(frames)[0])
     std = (0.5 * logvar).exp()
     if reading == "active":
         return torch.where(std < ACTIVE_STD, mu, torch.zeros_like(mu))

@@ -13,12 +13,13 @@ LEAK = 0.2
 
 
 class Encoder(nn.Module):
-    """CNN_e: image (B, 3, S, S) → g (B, g_dim) in (-1, 1), plus per-resolution features for skips."""
+    """CNN_e: image (B, channels, S, S) → g (B, g_dim) in (-1, 1), plus per-resolution features for
+    skips. `channels` 6: a pair of frames stacked, for a posterior that reads them (ModelConfig)."""
 
-    def __init__(self, image_size: int, widths: tuple[int, ...], g_dim: int) -> None:
+    def __init__(self, image_size: int, widths: tuple[int, ...], g_dim: int, channels: int = 3) -> None:
         super().__init__()
         base = base_size(image_size, widths)
-        layers, c_in = [], 3
+        layers, c_in = [], channels
         for i, w in enumerate(widths):
             block = [nn.Conv2d(c_in, w, 4, 2, 1, bias=i == 0)]
             if i > 0:
