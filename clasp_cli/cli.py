@@ -114,6 +114,7 @@ LIMITS: dict[str, Limit] = {
     "lr_drop_step": Limit(1, BIG),
     "beta_z": Limit(0, 1e6),
     "beta_nu": Limit(0, 1e6),
+    "beta_warmup": Limit(0, BIG),
     "motion_weight": Limit(0, 1e4),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
@@ -433,6 +434,14 @@ def train_cmd(
         Optional[float], typer.Option(metavar="B", help="KL weight on z (default: the objective's).")
     ] = None,
     beta_nu: Annotated[Optional[float], typer.Option(metavar="B", help="KL weight on the composed latent ν.")] = None,
+    beta_warmup: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="N",
+            help="Steps over which the KL weight on z rises from 0 (default: 300 for video clasp did "
+            "not draw, else 0).",
+        ),
+    ] = None,
     skips: Annotated[
         Optional[bool], typer.Option("--skips/--no-skips", help="Decoder skips (default: on for textured scenes).")
     ] = None,
@@ -523,7 +532,8 @@ def train_cmd(
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
-        given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames},
+        given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
+               "beta_warmup": beta_warmup},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

@@ -51,6 +51,7 @@ TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 # pixels, and the pixels that change weigh 1 + λ (docs/pusht.md).
 UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
+UNDRAWN_BETA_WARMUP = 300  # steps: see ModelConfig.beta_warmup
 
 
 def action_units(ds: Dataset, cfg: ModelConfig, limit: int) -> tuple[dict, dict]:
@@ -139,6 +140,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "output": "carry" if undrawn else model_cfg.output,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": (undrawn and not model_cfg.labeled) or model_cfg.posterior_frames,
+        "beta_warmup": UNDRAWN_BETA_WARMUP if undrawn and not model_cfg.labeled else model_cfg.beta_warmup,
     }
 
 
@@ -210,6 +212,8 @@ class _Step:
         batch, u = to_tensor(frames, self.dev), torch.from_numpy(actions).to(self.dev)
         # forward is the loss, so DDP's hooks run; only the labeled baselines and a semi-supervised model see actions.
         n_cond = random.randint(1, cfg.n_cond) if cfg.random_cond else cfg.n_cond
+        if cfg.beta_warmup:
+            self.model.beta_scale.fill_(min(1.0, step / cfg.beta_warmup))
         with autocast(self.cfg.precision, self.dev):
             loss, logs = self._loss(batch, u if cfg.labeled or cfg.semi_supervised else None, n_cond)
         logs = {k: float(v) for k, v in logs.items()}
@@ -286,7 +290,7 @@ def train(
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `given`: the model fields that a new run otherwise takes from its
-    data's kind (data_defaults: skips, output, motion_weight, posterior_frames) as the user set
+    data's kind (data_defaults: skips, output, motion_weight, posterior_frames, beta_warmup) as the user set
     them; None, or a field missing, where the data's kind chooses.
     `announce`: lines written to stderr once the data and configuration are checked, before training
     starts (where a refusal would have been the only line).

@@ -248,6 +248,19 @@ def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
     assert m.pair_encoder.stages[0][0].weight.grad.abs().sum() > 0
 
 
+def test_the_kl_warm_up_scales_only_the_kl_of_z() -> None:
+    m = CLASP(ModelConfig(**TINY, kind="baseline", beta_z=2.0, beta_warmup=10))
+    x = frames(2, 4)
+    losses = []
+    for scale in (1.0, 0.0):
+        m.beta_scale.fill_(scale)
+        torch.manual_seed(0)
+        loss, logs = m.loss(x, n_cond=2)
+        losses.append((float(loss), float(logs["rec"]), float(logs["kl_z"])))
+    (full, rec, kl), (warm, rec0, _) = losses
+    assert rec == pytest.approx(rec0) and warm == pytest.approx(rec0) and full == pytest.approx(rec + 2.0 * kl)
+
+
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:
     source = torch.zeros(2, 3, 3, 16, 16)
     target = source.clone()

@@ -38,6 +38,10 @@ class ModelConfig:
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
     beta_nu: float = 1e-8
+    # Steps over which β_z rises from 0 to its value (0: none). Where frames are carried, z pays only
+    # once the masks pick the agent up, and they pick it up only once z says where it goes: at full
+    # β_z from the first step, z is pushed to the prior before that happens (docs/pusht.md).
+    beta_warmup: int = 0
     # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0). Off,
     # ν is read as a z, so a composition must live in the same space as one action.
     comp_indicator: bool = False
@@ -135,10 +139,13 @@ class ModelConfig:
                     raise ValueError(f"{f.name} must be positive integers, got {list(v)}")
             elif isinstance(v, bool) or isinstance(v, str):
                 continue
-            elif isinstance(v, int) and v <= 0:
-                raise ValueError(f"{f.name} must be > 0, got {v}")
+            elif isinstance(v, int) and (v < 0 if f.name in _MAY_BE_ZERO else v <= 0):
+                raise ValueError(f"{f.name} must be {'>=' if f.name in _MAY_BE_ZERO else '>'} 0, got {v}")
             elif isinstance(v, float) and not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
+
+
+_MAY_BE_ZERO = {"beta_warmup"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
@@ -156,7 +163,6 @@ def base_size(image_size: int, widths: tuple[int, ...]) -> int:
 _REMOVED = {
     "independence": 0.0,
     "independence_warmup": 0,
-    "beta_warmup": 0,
     "skip_source": "first",
     "comp_prefix": True,
 }
