@@ -115,6 +115,7 @@ LIMITS: dict[str, Limit] = {
     "beta_z": Limit(0, 1e6),
     "beta_nu": Limit(0, 1e6),
     "beta_warmup": Limit(0, BIG),
+    "kl_free": Limit(0, 1e3),
     "motion_weight": Limit(0, 1e4),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
@@ -438,8 +439,24 @@ def train_cmd(
         Optional[int],
         typer.Option(
             metavar="N",
-            help="Steps over which the KL weight on z rises from 0 (default: 300 for video clasp did "
-            "not draw, else 0).",
+            help="Steps over which the KL weight on z and z's sampling noise rise from 0 (default: 600 "
+            "for video clasp did not draw, else 0).",
+        ),
+    ] = None,
+    kl_free: Annotated[
+        Optional[float],
+        typer.Option(
+            metavar="NATS",
+            help="Nats of KL on z a transition that cost nothing, so that z is not pushed to the prior "
+            "before the decoder uses it (default: 2 for video clasp did not draw, else 0).",
+        ),
+    ] = None,
+    teacher_posterior: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--teacher-posterior/--no-teacher-posterior",
+            help="Train q(z) on the teacher-forced steps only, not the free-running ones (default: on; off "
+            "for video clasp did not draw).",
         ),
     ] = None,
     skips: Annotated[
@@ -533,7 +550,7 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
-               "beta_warmup": beta_warmup},  # fmt: skip
+               "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

@@ -51,7 +51,8 @@ TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 # pixels, and the pixels that change weigh 1 + λ (docs/pusht.md).
 UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
-UNDRAWN_BETA_WARMUP = 300  # steps: see ModelConfig.beta_warmup
+UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
+UNDRAWN_KL_FREE = 2.0  # nats a transition, under what a 2-D move takes to a pixel: see ModelConfig.kl_free
 
 
 def action_units(ds: Dataset, cfg: ModelConfig, limit: int) -> tuple[dict, dict]:
@@ -141,6 +142,9 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": (undrawn and not model_cfg.labeled) or model_cfg.posterior_frames,
         "beta_warmup": UNDRAWN_BETA_WARMUP if undrawn and not model_cfg.labeled else model_cfg.beta_warmup,
+        "kl_free": UNDRAWN_KL_FREE if undrawn and not model_cfg.labeled else model_cfg.kl_free,
+        # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
+        "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
     }
 
 
@@ -290,7 +294,7 @@ def train(
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `given`: the model fields that a new run otherwise takes from its
-    data's kind (data_defaults: skips, output, motion_weight, posterior_frames, beta_warmup) as the user set
+    data's kind (data_defaults: skips, output, motion_weight, posterior_frames, beta_warmup, kl_free, teacher_posterior) as the user set
     them; None, or a field missing, where the data's kind chooses.
     `announce`: lines written to stderr once the data and configuration are checked, before training
     starts (where a refusal would have been the only line).

@@ -5,7 +5,8 @@ python scripts/package_world.py --world pusht|dmc --data DATA --clasp RUN --base
     --maps MAPS_DIR --command-data "clasp gen-data --dataset WORLD ..." --command-train "clasp train ..."
 
 - copies each run's last checkpoint into checkpoints/PREFIX-{clasp,baseline,supervised} (no
-  optimizer; PREFIX pusht or dmc-reacher);
+  optimizer; PREFIX pusht or dmc-reacher); a kind given its packaged checkpoint instead of a run
+  folder keeps it, with its step and no training record (a run folder lost with its machine);
 - fits the 100-episode maps (500 clips) of the clasp and baseline checkpoints into them, and 10-
   and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
 - measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
@@ -41,7 +42,7 @@ def main() -> None:
     ap.add_argument("--world", choices=sorted(WORLDS), default="pusht")
     ap.add_argument("--data", type=Path, required=True)
     for kind in ("clasp", "baseline", "supervised"):
-        ap.add_argument(f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model")
+        ap.add_argument(f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model, or its checkpoint")
     ap.add_argument("--maps", type=Path, required=True, help="folder for the 10- and all-episode map copies")
     ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
     ap.add_argument("--beside", default="the three runs side by side on the 2 cores (AMD EPYC)",
@@ -55,7 +56,13 @@ def main() -> None:
     beside = args.beside
     info = {}
     for kind in ("clasp", "baseline", "supervised"):
-        run = copy_run(getattr(args, kind), f"{prefix}-{kind}", args.data)
+        given, name = getattr(args, kind), f"{prefix}-{kind}"
+        if given.resolve() == (CKPTS / name).resolve():
+            step = json.loads((given / "config.json").read_text())["step"]
+            info[kind] = {"steps": step, "train_wall_s": None, "machine": f"{beside} (its run folder is not at hand)"}
+            (given / "metrics.json").unlink(missing_ok=True)
+            continue
+        run = copy_run(given, name, args.data)
         info[kind] = {**run, "machine": f"{run['machine']}; {beside}"}
     fits = {kind: fit_into(f"{prefix}-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in ("clasp", "baseline")}
     args.maps.mkdir(parents=True, exist_ok=True)

@@ -248,17 +248,37 @@ def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
     assert m.pair_encoder.stages[0][0].weight.grad.abs().sum() > 0
 
 
-def test_the_kl_warm_up_scales_only_the_kl_of_z() -> None:
+def test_the_warm_up_scales_the_kl_of_z_and_its_noise() -> None:
     m = CLASP(ModelConfig(**TINY, kind="baseline", beta_z=2.0, beta_warmup=10))
     x = frames(2, 4)
-    losses = []
+    logs = {}
     for scale in (1.0, 0.0):
         m.beta_scale.fill_(scale)
+        for seed in (0, 1):
+            torch.manual_seed(seed)
+            loss, log = m.loss(x, n_cond=2)
+            logs[scale, seed] = (loss.item(), float(log["rec"]), float(log["kl_z"]))
+    full, rec, kl = logs[1.0, 0]
+    assert full == pytest.approx(rec + 2.0 * kl)
+    assert logs[1.0, 1][1] != pytest.approx(rec)  # z sampled
+    warm, rec0, _ = logs[0.0, 0]
+    assert warm == pytest.approx(rec0) and logs[0.0, 1][1] == pytest.approx(rec0)  # z = μ, no KL
+
+
+def test_free_nats_send_no_kl_gradient_below_them_and_the_papers_above() -> None:
+    x = frames(2, 4)
+    grads = []
+    for free in (1e3, 0.0):
         torch.manual_seed(0)
+        m = CLASP(ModelConfig(**TINY, kind="baseline", kl_free=free))
+        torch.manual_seed(1)
         loss, logs = m.loss(x, n_cond=2)
-        losses.append((float(loss), float(logs["rec"]), float(logs["kl_z"])))
-    (full, rec, kl), (warm, rec0, _) = losses
-    assert rec == pytest.approx(rec0) and warm == pytest.approx(rec0) and full == pytest.approx(rec + 2.0 * kl)
+        assert float(logs["kl_z"]) < 1e3
+        assert loss.item() == pytest.approx(float(logs["rec"]) + max(free, float(logs["kl_z"])))
+        loss.backward()
+        grads.append(torch.cat([p.grad.flatten() for n, p in m.named_parameters() if n.startswith("posterior.")]))
+    free_grad, paper_grad = grads
+    assert not torch.allclose(free_grad, paper_grad)
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

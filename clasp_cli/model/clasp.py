@@ -80,8 +80,8 @@ class CLASP(WorldModel):
             self.composer = GaussianMLP(2 * cfg.z_dim, cfg.comp_hidden, cfg.z_dim)
         if cfg.semi_supervised:
             self.action_head = mlp([cfg.z_dim, 64, cfg.action_dim])
-        # The share of β_z this training step uses (cfg.beta_warmup sets it); a tensor, so that a
-        # compiled step does not recompile as it changes.
+        # The share of β_z, and of z's sampling noise, this training step uses (cfg.beta_warmup sets
+        # it); a tensor, so that a compiled step does not recompile as it changes.
         self.register_buffer("beta_scale", torch.ones(()), persistent=False)
 
     # --- pieces -------------------------------------------------------------------------------
@@ -245,10 +245,10 @@ class CLASP(WorldModel):
             logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
             return rec, detached({**logs, "loss": rec})
         mu, logvar = self.infer(frames, g)
-        z = sample(mu, logvar)
+        z = sample(mu, logvar, self.beta_scale)  # the warm-up opens the bottleneck: from z = μ to a sample
         rec, plain = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
-        loss = rec + cfg.beta_z * self.beta_scale * kl_z
+        loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
         if self.composition_targets(frames.shape[1]):
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)

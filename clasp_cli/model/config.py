@@ -38,10 +38,17 @@ class ModelConfig:
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
     beta_nu: float = 1e-8
-    # Steps over which β_z rises from 0 to its value (0: none). Where frames are carried, z pays only
-    # once the masks pick the agent up, and they pick it up only once z says where it goes: at full
-    # β_z from the first step, z is pushed to the prior before that happens (docs/pusht.md).
+    # Steps over which β_z, and z's sampling noise with it, rise from 0 to their values (0: none):
+    # training starts as an autoencoder, z = μ, and becomes the paper's VAE. Where frames are
+    # carried, z pays only once the masks pick the agent up, and they pick it up only once z says
+    # where it goes; from a noisy z that says little, the decoder learns to ignore it first
+    # (docs/pusht.md).
     beta_warmup: int = 0
+    # Nats of KL_z a transition that cost nothing (free bits, Kingma et al. 2016): below them the KL
+    # sends no gradient, so z keeps a foothold of what the frames say until the decoder learns to
+    # use it; above them the objective is the paper's. 0: none. Where frames are carried, z was
+    # pushed to the prior even with the warm-up before the masks picked the agent up (docs/pusht.md).
+    kl_free: float = 0.0
     # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0). Off,
     # ν is read as a z, so a composition must live in the same space as one action.
     comp_indicator: bool = False

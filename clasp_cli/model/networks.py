@@ -236,6 +236,6 @@ def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)
 
 
-def sample(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
-    """Reparameterised sample."""
-    return mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+def sample(mu: torch.Tensor, logvar: torch.Tensor, noise: float | torch.Tensor = 1.0) -> torch.Tensor:
+    """Reparameterised sample, its noise scaled by `noise` (0: the mean)."""
+    return mu + noise * torch.randn_like(mu) * (0.5 * logvar).exp()
