@@ -52,7 +52,7 @@ TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
-UNDRAWN_KL_FREE = 2.0  # nats a transition, under what a 2-D move takes to a pixel: see ModelConfig.kl_free
+UNDRAWN_KL_FREE = 6.0  # nats a transition, above what a move of a few px takes to half a pixel: ModelConfig.kl_free
 
 
 def action_units(ds: Dataset, cfg: ModelConfig, limit: int) -> tuple[dict, dict]:

@@ -42,7 +42,9 @@ def main() -> None:
     ap.add_argument("--world", choices=sorted(WORLDS), default="pusht")
     ap.add_argument("--data", type=Path, required=True)
     for kind in ("clasp", "baseline", "supervised"):
-        ap.add_argument(f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model, or its checkpoint")
+        ap.add_argument(
+            f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model, or its checkpoint"
+        )
     ap.add_argument("--maps", type=Path, required=True, help="folder for the 10- and all-episode map copies")
     ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
     ap.add_argument("--beside", default="the three runs side by side on the 2 cores (AMD EPYC)",

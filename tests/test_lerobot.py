@@ -140,7 +140,7 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     # and carries the previous frame's pixels, with the pixels that change weighed more
     assert doc["model"]["output"] == "carry" and doc["model"]["motion_weight"] == 10.0
     assert doc["model"]["posterior_frames"] is True  # q(z) reads the frames the move is in
-    assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 2.0
+    assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 6.0
     assert doc["model"]["teacher_posterior"] is False  # every step's error trains q(z)
     first = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
     # the first step's KL is not in its loss: β_z rises from 0

@@ -45,9 +45,9 @@ class ModelConfig:
     # (docs/pusht.md).
     beta_warmup: int = 0
     # Nats of KL_z a transition that cost nothing (free bits, Kingma et al. 2016): below them the KL
-    # sends no gradient, so z keeps a foothold of what the frames say until the decoder learns to
-    # use it; above them the objective is the paper's. 0: none. Where frames are carried, z was
-    # pushed to the prior even with the warm-up before the masks picked the agent up (docs/pusht.md).
+    # sends no gradient; above them the objective is the paper's. Where frames are carried, a z that
+    # says a small agent's move only roughly is worth little (the decoder hedges, and blurs), so it
+    # was emptied before the decoder learned to carry the agent (docs/pusht.md). 0: none.
     kl_free: float = 0.0
     # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0). Off,
     # ν is read as a z, so a composition must live in the same space as one action.
