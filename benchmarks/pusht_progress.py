@@ -48,11 +48,11 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)  # beside the trainings it measures
     done = json.loads(args.results.read_text())["runs"] if args.results and args.results.exists() else {}
-    result: dict[str, list[dict]] = {}
+    result: dict[str, list[dict]] = {name: list(points) for name, points in done.items()}  # runs not named too
     for spec in args.run:
         name, run = spec.split("=", 1)
         snaps = sorted(Path(run).glob("snap-*"), key=lambda p: int(p.name.split("-")[1]))
-        result[name] = list(done.get(name, []))
+        result.setdefault(name, [])
         for snap in snaps:
             step = int(snap.name.split("-")[1])
             if step == 0 or any(p["step"] == step for p in result[name]):
