@@ -26,8 +26,9 @@ FUTURE = 10
 
 
 def measure(model: torch.nn.Module, frames: np.ndarray, positions: np.ndarray, k: int) -> dict:
-    """Found share and errors of the rollouts from the first k frames with the clip's own z."""
-    pred = transplant(model, frames, frames[:, :k])[:, k - 1 :]
+    """Found share and errors of the rollouts from the first k frames with the clip's own z (those
+    of the moves after frame k-1)."""
+    pred = transplant(model, frames[:, k - 1 :], frames[:, :k])
     size = frames.shape[2]
     found_at = detect_agent(pred.reshape(-1, *pred.shape[2:])).reshape(*pred.shape[:2], 2)
     true = to_px(positions[:, k : FUTURE + 1], size)

@@ -268,16 +268,17 @@ def test_the_warm_up_scales_the_kl_of_z_and_its_noise() -> None:
 def test_free_nats_send_no_kl_gradient_below_them_and_the_papers_above() -> None:
     x = frames(2, 4)
     grads = []
-    for free in (1e3, 0.0):
+    for free, beta_z in ((1e3, 1.0), (0.0, 0.0), (0.0, 1.0)):
         torch.manual_seed(0)
-        m = CLASP(ModelConfig(**TINY, kind="baseline", kl_free=free))
+        m = CLASP(ModelConfig(**TINY, kind="baseline", kl_free=free, beta_z=beta_z))
         torch.manual_seed(1)
         loss, logs = m.loss(x, n_cond=2)
         assert float(logs["kl_z"]) < 1e3
-        assert loss.item() == pytest.approx(float(logs["rec"]) + max(free, float(logs["kl_z"])))
+        assert loss.item() == pytest.approx(float(logs["rec"]) + beta_z * max(free, float(logs["kl_z"])))
         loss.backward()
         grads.append(torch.cat([p.grad.flatten() for n, p in m.named_parameters() if n.startswith("posterior.")]))
-    free_grad, paper_grad = grads
+    free_grad, no_kl_grad, paper_grad = grads
+    assert torch.allclose(free_grad, no_kl_grad)  # below the free nats: the reconstruction's gradient only
     assert not torch.allclose(free_grad, paper_grad)
 
 
