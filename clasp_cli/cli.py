@@ -116,6 +116,7 @@ LIMITS: dict[str, Limit] = {
     "beta_nu": Limit(0, 1e6),
     "beta_warmup": Limit(0, BIG),
     "kl_free": Limit(0, 1e3),
+    "posterior_sigma": Limit(1e-4, 10),
     "motion_weight": Limit(0, 1e4),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
@@ -459,6 +460,36 @@ def train_cmd(
             "for video clasp did not draw).",
         ),
     ] = None,
+    posterior_shifts: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--posterior-shifts/--no-posterior-shifts",
+            help="clasp, baseline: q(z) also reads how well each whole-pixel shift of the previous frame "
+            "explains the pixels that changed (default: off).",
+        ),
+    ] = None,
+    posterior_sigma: Annotated[
+        Optional[float],
+        typer.Option(
+            metavar="S",
+            help="clasp, baseline: q(z)'s standard deviation at initialisation (default: 1).",
+        ),
+    ] = None,
+    posterior_unit: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--posterior-unit/--no-posterior-unit",
+            help="clasp, baseline: q(z)'s mean starts at its inputs' scale, not near a constant (default: off).",
+        ),
+    ] = None,
+    latent_transform: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--latent-transform/--no-latent-transform",
+            help="clasp, baseline: z also multiplies the generator's output, as the supervised model's "
+            "action does (default: off).",
+        ),
+    ] = None,
     skips: Annotated[
         Optional[bool], typer.Option("--skips/--no-skips", help="Decoder skips (default: on for textured scenes).")
     ] = None,
@@ -484,7 +515,7 @@ def train_cmd(
         typer.Option(
             "--posterior-frames/--posterior-encodings",
             help="q(z) reads the two frames stacked, or their encodings (default: frames for video clasp "
-            "did not draw).",
+            "did not draw). With --posterior-shifts, encodings means the shift costs alone.",
         ),
     ] = None,
     size: Annotated[
@@ -550,7 +581,9 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
-               "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior},  # fmt: skip
+               "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
+               "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
+               "posterior_sigma": posterior_sigma, "posterior_unit": posterior_unit},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

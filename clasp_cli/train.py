@@ -145,6 +145,10 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "kl_free": UNDRAWN_KL_FREE if undrawn and not model_cfg.labeled else model_cfg.kl_free,
         # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
         "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
+        "latent_transform": model_cfg.latent_transform,
+        "posterior_shifts": model_cfg.posterior_shifts,
+        "posterior_sigma": model_cfg.posterior_sigma,
+        "posterior_unit": model_cfg.posterior_unit,
     }
 
 

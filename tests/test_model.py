@@ -6,7 +6,7 @@ import torch
 from clasp_cli.model.clasp import CLASP, motion_weights, reconstruction
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.model.networks import PixelMover, kl_std_normal
+from clasp_cli.model.networks import SHIFT_TEMPERATURE, PixelMover, kl_std_normal, shift_costs
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -280,6 +280,54 @@ def test_free_nats_send_no_kl_gradient_below_them_and_the_papers_above() -> None
     free_grad, no_kl_grad, paper_grad = grads
     assert torch.allclose(free_grad, no_kl_grad)  # below the free nats: the reconstruction's gradient only
     assert not torch.allclose(free_grad, paper_grad)
+
+
+@pytest.mark.parametrize("kind", ["clasp", "baseline"])
+def test_with_the_latent_transform_z_multiplies_the_generators_output(kind: str) -> None:
+    """latent_transform: the generator's output is W_dec((W_enc h) ⊙ (W_a z)), as the supervised
+    model's is with its action: z = 0 then gives the output of a zero product, whatever h is."""
+    torch.manual_seed(0)
+    plain = CLASP(ModelConfig(**TINY, kind=kind))
+    m = CLASP(ModelConfig(**TINY, kind=kind, latent_transform=True))
+    assert not hasattr(plain, "transform") and hasattr(m, "transform")
+    g = torch.rand(3, 2, TINY["g_dim"]) * 2 - 1
+    zero = m.unroll(g, torch.zeros(3, 2, m.cfg.z_dim))
+    assert torch.allclose(zero, m.transform.dec(torch.zeros(m.cfg.factors)).expand_as(zero))
+    loss, _ = m.loss(frames(), n_cond=2)
+    loss.backward()
+    assert m.transform.act.weight.grad.abs().sum() > 0 and m.posterior.net[0].weight.grad.abs().sum() > 0
+    assert CLASP(ModelConfig(**TINY, kind="supervised", latent_transform=False)).cfg.transforms
+
+
+def test_shift_costs_are_the_softmin_of_each_shifts_error_on_the_changed_pixels() -> None:
+    torch.manual_seed(0)
+    b, s, r = 2, 16, 3
+    prev, cur = torch.rand(b, 3, s, s), torch.rand(b, 3, s, s)
+    changed = (torch.rand(b, 1, s, s) > 0.7).float()
+    padded = torch.nn.functional.pad(prev, (r, r, r, r))  # zeros beyond the frame
+    err = torch.zeros(b, 2 * r + 1, 2 * r + 1)
+    for i, dy in enumerate(range(-r, r + 1)):
+        for j, dx in enumerate(range(-r, r + 1)):
+            shifted = padded[:, :, r - dy : r - dy + s, r - dx : r - dx + s]  # prev(p − d)
+            err[:, i, j] = (changed * (cur - shifted).pow(2)).flatten(1).sum(-1) / changed.flatten(1).sum(-1)
+    expected = (-err.flatten(1) / SHIFT_TEMPERATURE).softmax(-1) * (2 * r + 1)  # a peak at unit scale
+    assert torch.allclose(shift_costs(cur, prev, changed, r), expected, atol=1e-5)
+    still = shift_costs(cur, prev, torch.zeros(b, 1, s, s), r)
+    assert torch.allclose(still, torch.full_like(still, 1 / (2 * r + 1)))  # nothing changed: no shift preferred
+
+
+def test_a_posterior_that_reads_shift_costs_finds_a_discs_move() -> None:
+    """q(z)'s shift input peaks at the move of a 4-px disc on a floor, from the two frames alone."""
+    x = torch.ones(1, 2, 3, 64, 64)
+    x[0, 0, :2, 20:24, 30:34] = 0.2
+    x[0, 1, :2, 22:26, 33:37] = 0.2  # moved 2 down, 3 right
+    m = CLASP(ModelConfig(**TINY, output="carry", posterior_frames=True, posterior_shifts=True))
+    seen = {}
+    m.posterior.register_forward_pre_hook(lambda _, args: seen.setdefault("input", args[0]))
+    m.eval().infer(x, m.encode(x)[0])
+    costs = seen["input"][0, 0, TINY["g_dim"] :].view(17, 17)  # the default kernel's 17×17 shifts
+    best = int(costs.argmax())
+    assert (best // 17 - 8, best % 17 - 8) == (2, 3) and costs.max() > 0.5 * 17
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

@@ -25,6 +25,7 @@ from clasp_cli.model.networks import (
     kl_std_normal,
     mlp,
     sample,
+    shift_costs,
 )
 
 
@@ -64,16 +65,17 @@ class CLASP(WorldModel):
         )
         mask_bias = self.mover.mask_bias if self.mover is not None else ()
         self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
+        if cfg.transforms:
+            self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         if cfg.supervised:
             self.action_embed = mlp([cfg.action_dim, 32, cfg.z_dim])
-            self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         else:
             self.pair_encoder = (
                 Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
             )
-            self.posterior = GaussianMLP(
-                cfg.g_dim if cfg.posterior_frames else 2 * cfg.g_dim, cfg.infer_hidden, cfg.z_dim
-            )
+            reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
+            reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
+            self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, cfg.posterior_sigma, cfg.posterior_unit)
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
         if cfg.composable and not cfg.supervised:
@@ -143,11 +145,19 @@ class CLASP(WorldModel):
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings
         are g (B, T, g_dim): (mu, logvar), each (B, T-1, z_dim)."""
-        if self.pair_encoder is None:
-            return self.posterior(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
         b, t = frames.shape[:2]
-        pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
-        return self.posterior(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
+        feats = []
+        if self.pair_encoder is not None:
+            pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
+            feats.append(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
+        elif not self.cfg.posterior_shifts:
+            feats.append(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
+        if self.cfg.posterior_shifts:
+            with torch.no_grad():  # a function of the data alone
+                cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
+                costs = shift_costs(cur, prev, changed_pixels(cur, prev), self.cfg.kernel_size // 2)
+            feats.append(costs.view(b, t - 1, -1).to(g.dtype))
+        return self.posterior(torch.cat(feats, dim=-1))
 
     def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
         """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → the latents that drive
@@ -160,7 +170,8 @@ class CLASP(WorldModel):
         g_cond (B, K, g_dim) are the encoded conditioning frames, latents (B, N, z_dim) with N >= K-1.
         Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that
         its own previous output: predictions are never re-encoded. The supervised model's latents
-        are action embeddings, which also transform the LSTM's output. Returns (B, N, g_dim).
+        are action embeddings; they (and z, with latent_transform) also transform the LSTM's
+        output. Returns (B, N, g_dim).
         """
         return self._unroll(g_cond, latents, indicator)[0]
 
@@ -175,7 +186,7 @@ class CLASP(WorldModel):
         for t in range(latents.shape[1]):
             inp = g_cond[:, t] if t < k else prev
             prev, state = self.generator(torch.cat([inp, latents[:, t], flag], dim=-1), state)
-            if self.cfg.supervised:
+            if self.cfg.transforms:
                 prev = self.transform(prev, latents[:, t])
             out.append(prev)
         return torch.stack(out, dim=1), state
@@ -371,11 +382,17 @@ def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Ten
 CHANGE = 0.05
 
 
+def changed_pixels(target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
+    """Where frames (..., 3, S, S) change between `source` and `target` (where the agent was, and
+    where it is), dilated by a pixel: 1 there, 0 elsewhere, (..., 1, S, S)."""
+    changed = ((target - source).abs().amax(dim=-3, keepdim=True) > CHANGE).to(target.dtype)
+    flat = changed.reshape(-1, 1, *changed.shape[-2:])
+    return torch.nn.functional.max_pool2d(flat, 3, 1, 1).view_as(changed)
+
+
 def motion_weights(target: torch.Tensor, source: torch.Tensor, lam: float) -> torch.Tensor:
     """Per-pixel weights (B, N, 1, S, S) of mean 1 in each frame: 1 + λ where the pixel changes
-    between `source` and `target` (where the agent was, to erase it, and where it is, to draw it),
-    dilated by a pixel, 1 elsewhere."""
-    changed = ((target - source).abs().amax(dim=2, keepdim=True) > CHANGE).to(target.dtype)
-    changed = torch.nn.functional.max_pool2d(changed.flatten(0, 1), 3, 1, 1).view_as(changed)
-    w = 1.0 + lam * changed
+    between `source` and `target` (changed_pixels: to erase the agent where it was and draw it
+    where it is), 1 elsewhere."""
+    w = 1.0 + lam * changed_pixels(target, source)
     return w / w.mean(dim=(-2, -1), keepdim=True)

@@ -56,6 +56,10 @@ class ModelConfig:
     # generator but send no gradient into q(z): a pose hint in z that corrects the rollout's drift
     # then earns nothing, and z is shaped by the teacher-forced steps and composition only.
     teacher_posterior: bool = True
+    # z also multiplies the generator's output, as the supervised model's action does (Oh et al.'s
+    # transformation), instead of entering only as an input of the LSTM: the move reaches the
+    # kernels that carry the agent in one product, not through two LSTM layers (docs/pusht.md).
+    latent_transform: bool = False
     skips: bool = False  # decoder skip connections from the first frame (static textured scenes)
     # How a predicted frame is made. draw: decoded from the generator's state alone (SVG). move: the
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
@@ -71,6 +75,20 @@ class ModelConfig:
     # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
     # the pixels that change between the two frames.
     posterior_frames: bool = False
+    # q(z) also reads, for every whole-pixel shift a kernel can make, how well the previous frame
+    # shifted by it explains the pixels that changed (networks.shift_costs): a small agent's move
+    # is then in q(z)'s input from the first step, where an encoder would have to learn to see it
+    # from a decoder that does not yet carry it (docs/pusht.md). With posterior_frames, beside the
+    # pair encoder's features; without, in place of the encodings g: q(z) then reads motion only.
+    posterior_shifts: bool = False
+    # q(z)'s standard deviation at initialisation. A z that starts as noise around a small mean is
+    # ignored by the decoder, and nothing then makes it informative (below the free nats the KL
+    # sends no gradient): a small one starts z as the posterior's mean (docs/pusht.md).
+    posterior_sigma: float = 1.0
+    # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
+    # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
+    # is noise to the decoder from the first steps, and the decoder learns to ignore it.
+    posterior_unit: bool = False
     # λ of the reconstruction's weight on the pixels that change between a target frame and the
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
@@ -82,7 +100,7 @@ class ModelConfig:
     forward_weight: float = 0.1  # agrawal: λ of the forward loss
     action_scale: float = 40.0  # labeled models: actions are divided by this (the data's largest |u|)
     action_dim: int = 1  # labeled models: the action's size (the reacher's angle 1, a 2-D move 2)
-    factors: int = 256  # supervised: width of the multiplicative action-state interaction
+    factors: int = 256  # width of the multiplicative latent-state interaction (supervised, latent_transform)
     n_cond: int = 5  # K: conditioning frames in training (App. A)
     n_future: int = 10
     random_cond: bool = True  # draw K from 1..n_cond per batch, so one start frame works too
@@ -94,6 +112,11 @@ class ModelConfig:
     @property
     def supervised(self) -> bool:
         return self.kind == "supervised"
+
+    @property
+    def transforms(self) -> bool:
+        """Whether the latent (the action's embedding, or z) multiplies the generator's output."""
+        return self.supervised or (self.latent_transform and self.kind in ("clasp", "baseline"))
 
     @property
     def forward_inverse(self) -> bool:
@@ -137,6 +160,8 @@ class ModelConfig:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
+        if not self.posterior_sigma > 0:
+            raise ValueError(f"posterior_sigma must be > 0 (a standard deviation), got {self.posterior_sigma}")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         for f in fields(self):
