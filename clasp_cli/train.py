@@ -133,22 +133,25 @@ def _resumed_config(
 
 def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     """The model fields a new run takes from its data's kind: decoder skips for textured scenes; for
-    video clasp did not draw, carried frames, motion weights and a posterior that reads the frames
-    (CLASP and the baseline: the labeled models have none)."""
+    video clasp did not draw, carried frames and motion weights, and for its latent models (CLASP
+    and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
+    the shift costs, starts at its inputs' scale and multiplies the generator's output; a
+    bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
     undrawn = variant in UNDRAWN
+    latent = undrawn and not model_cfg.labeled
     return {
         "skips": model_cfg.skips or variant in TEXTURED,
         "output": "carry" if undrawn else model_cfg.output,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
-        "posterior_frames": (undrawn and not model_cfg.labeled) or model_cfg.posterior_frames,
-        "beta_warmup": UNDRAWN_BETA_WARMUP if undrawn and not model_cfg.labeled else model_cfg.beta_warmup,
-        "kl_free": UNDRAWN_KL_FREE if undrawn and not model_cfg.labeled else model_cfg.kl_free,
+        "posterior_frames": model_cfg.posterior_frames,
+        "posterior_shifts": latent or model_cfg.posterior_shifts,
+        "posterior_sigma": model_cfg.posterior_sigma,
+        "posterior_unit": latent or model_cfg.posterior_unit,
+        "latent_transform": latent or model_cfg.latent_transform,
+        "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,
+        "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
         # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
         "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
-        "latent_transform": model_cfg.latent_transform,
-        "posterior_shifts": model_cfg.posterior_shifts,
-        "posterior_sigma": model_cfg.posterior_sigma,
-        "posterior_unit": model_cfg.posterior_unit,
     }
 
 
@@ -298,7 +301,7 @@ def train(
     On resume the saved configuration and data are used (`data` None: the folder the run was
     trained on), with `steps_override` as the new step target and `lr_override`, if given, as the
     learning rate from here on. `given`: the model fields that a new run otherwise takes from its
-    data's kind (data_defaults: skips, output, motion_weight, posterior_frames, beta_warmup, kl_free, teacher_posterior) as the user set
+    data's kind (data_defaults) as the user set
     them; None, or a field missing, where the data's kind chooses.
     `announce`: lines written to stderr once the data and configuration are checked, before training
     starts (where a refusal would have been the only line).

@@ -139,7 +139,10 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert doc["model"]["skips"] is True  # a scene clasp did not draw: the decoder copies it through skips
     # and carries the previous frame's pixels, with the pixels that change weighed more
     assert doc["model"]["output"] == "carry" and doc["model"]["motion_weight"] == 10.0
-    assert doc["model"]["posterior_frames"] is True  # q(z) reads the frames the move is in
+    # q(z) reads how each whole-pixel shift explains the changed pixels, from a mean at unit scale,
+    # and z multiplies the generator's output
+    assert doc["model"]["posterior_shifts"] is True and doc["model"]["posterior_frames"] is False
+    assert doc["model"]["posterior_unit"] is True and doc["model"]["latent_transform"] is True
     assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 6.0
     assert doc["model"]["teacher_posterior"] is False  # every step's error trains q(z)
     first = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])

@@ -6,7 +6,7 @@ import torch
 from clasp_cli.model.clasp import CLASP, motion_weights, reconstruction
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.model.networks import SHIFT_TEMPERATURE, PixelMover, kl_std_normal, shift_costs
+from clasp_cli.model.networks import SHIFT_TEMPERATURE, GaussianMLP, PixelMover, kl_std_normal, shift_costs
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -328,6 +328,18 @@ def test_a_posterior_that_reads_shift_costs_finds_a_discs_move() -> None:
     costs = seen["input"][0, 0, TINY["g_dim"] :].view(17, 17)  # the default kernel's 17×17 shifts
     best = int(costs.argmax())
     assert (best // 17 - 8, best % 17 - 8) == (2, 3) and costs.max() > 0.5 * 17
+
+
+def test_a_unit_posterior_starts_with_a_mean_at_its_inputs_scale_and_one_sigma_for_all() -> None:
+    torch.manual_seed(0)
+    x = torch.randn(512, 64)
+    default, unit = GaussianMLP(64, (32, 16), 4, sigma=0.1), GaussianMLP(64, (32, 16), 4, sigma=0.1, unit=True)
+    with torch.no_grad():
+        (mu_d, _), (mu_u, logvar_u) = default(x), unit(x)
+    assert mu_d.std(0).mean() < 0.2 < 0.5 < mu_u.std(0).mean() < 2.0  # the default's mean is near a constant
+    assert torch.allclose(logvar_u, torch.full_like(logvar_u, 2 * math.log(0.1)))
+    with pytest.raises(ValueError, match="posterior_sigma"):
+        ModelConfig(posterior_sigma=0.0).check()
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:
