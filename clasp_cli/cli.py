@@ -116,6 +116,8 @@ LIMITS: dict[str, Limit] = {
     "beta_nu": Limit(0, 1e6),
     "beta_warmup": Limit(0, BIG),
     "kl_free": Limit(0, 1e3),
+    "comp_len": Limit(2, 1000),
+    "comp_frames": Limit(0, 1000),
     "posterior_sigma": Limit(1e-4, 10),
     "motion_weight": Limit(0, 1e4),
     "threads": Limit(0, 1024),
@@ -460,6 +462,19 @@ def train_cmd(
             "for video clasp did not draw).",
         ),
     ] = None,
+    comp_len: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="C", help="clasp: each composed latent adds C latents (default: 4; 2 for video clasp did not draw)."
+        ),
+    ] = None,
+    comp_frames: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="N",
+            help="clasp: compose only the first N of frames C, 2C, … (0: all; default: 0, 1 for video clasp did not draw).",
+        ),
+    ] = None,
     posterior_shifts: Annotated[
         Optional[bool],
         typer.Option(
@@ -583,7 +598,8 @@ def train_cmd(
         given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
-               "posterior_sigma": posterior_sigma, "posterior_unit": posterior_unit},  # fmt: skip
+               "posterior_sigma": posterior_sigma, "posterior_unit": posterior_unit,
+               "comp_len": comp_len, "comp_frames": comp_frames},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

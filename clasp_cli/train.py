@@ -52,6 +52,7 @@ TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
 UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
+UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
 UNDRAWN_KL_FREE = 6.0  # nats a transition, above what a move of a few px takes to half a pixel: ModelConfig.kl_free
 
 
@@ -152,6 +153,10 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
         # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
         "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
+        # one composition, of two moves: a carry reaches 8 px, and this agent is 11 px from where it
+        # was four frames before, on average (docs/pusht.md)
+        "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
+        "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
     }
 
 

@@ -33,6 +33,8 @@ def test_composition_decodes_frame_jC_from_frame_0() -> None:
     assert m.composition_targets(13) == [4, 8, 12]
     assert m.composition_targets(12) == [4, 8]
     assert CLASP(ModelConfig(**TINY, kind="baseline")).composition_targets(15) == []
+    assert CLASP(ModelConfig(**TINY, comp_len=2, comp_frames=1)).composition_targets(15) == [2]  # in a carry's reach
+    assert CLASP(ModelConfig(**TINY, comp_len=2, comp_frames=3)).composition_targets(15) == [2, 4, 6]
     # frame 0 is the one it decodes from: changing frame jC changes L_comp, changing frame 1 does not
     torch.manual_seed(0)
     m = CLASP(ModelConfig(**TINY, comp_len=2)).eval()

@@ -192,10 +192,12 @@ class CLASP(WorldModel):
         return torch.stack(out, dim=1), state
 
     def composition_targets(self, n_frames: int) -> list[int]:
-        """The frames L_comp reconstructs: jC for j = 1, 2, ... within the sequence, each decoded
-        in one generator step from frame 0 with ν_j, the composition of z_1 … z_jC."""
-        c = self.cfg.comp_len
-        return list(range(c, n_frames, c)) if self.cfg.composable else []
+        """The frames L_comp reconstructs: jC for j = 1, 2, ... within the sequence (the first
+        comp_frames of them, where set), each decoded in one generator step from frame 0 with ν_j,
+        the composition of z_1 … z_jC."""
+        c, count = self.cfg.comp_len, self.cfg.comp_frames
+        targets = list(range(c, n_frames, c)) if self.cfg.composable else []
+        return targets[:count] if count else targets
 
     def compose(self, z: torch.Tensor, targets: list[int]) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """MLP_comp folded over z_1, z_2, ... from the sequence start: q(ν_j) = (mu, logvar) of the

@@ -34,6 +34,10 @@ class ModelConfig:
     infer_hidden: tuple[int, ...] = (256, 128)  # MLP_infer
     comp_hidden: tuple[int, ...] = (32, 32)  # MLP_comp
     comp_len: int = 4  # C: ν_j composes z_1 … z_jC and is decoded from frame 0 to frame jC
+    # The number of those composed frames, the first ones (0: every jC in the sequence). Where
+    # frames are carried, one carry moves a pixel at most kernel_size // 2: a composition is
+    # decoded by one, so it must stay within that reach (docs/pusht.md).
+    comp_frames: int = 0
     # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
@@ -177,7 +181,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
