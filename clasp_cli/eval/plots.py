@@ -90,6 +90,24 @@ def efficiency_figure(
     put_text(img, xlabel, (w // 2 - 90, h - 15), w // 2 + 80, 0.45)
     cv2.putText(img, ylabel, (pad, pad - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     colors = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148)]
+    # the legend goes at the right, at the height the lines cross least (the top on a tie)
+    lines = [[to_px(n, m) for n, m, _ in sorted(pts)] for pts in series.values()]
+    widest = max(cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0] for name in series)
+    tall = 18 * len(series) + 8
+    top = pad + 6
+    bottom = h - pad - tall - 4
+
+    def crossings(y0: int) -> int:
+        box_x = w - pad - 8 - widest
+        hits = 0
+        for px in lines:
+            for a, b in zip(px, px[1:] or px, strict=False):
+                for t in np.linspace(0.0, 1.0, 20):
+                    x, y = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
+                    hits += box_x <= x and y0 <= y <= y0 + tall
+        return hits
+
+    legend_y = min(range(top, max(top, bottom) + 1, 6), key=crossings)
     for i, (name, pts) in enumerate(series.items()):
         c = colors[i % len(colors)]
         pts = sorted(pts)
@@ -101,5 +119,5 @@ def efficiency_figure(
             cv2.line(img, a, b, c, 2, cv2.LINE_AA)
         text_w = cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0]
         x0 = max(pad + 5, w - pad - 8 - text_w)  # inside the frame, right-aligned
-        cv2.putText(img, name, (x0, pad + 20 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
+        cv2.putText(img, name, (x0, legend_y + 14 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
     write_image(path, img[..., ::-1])
