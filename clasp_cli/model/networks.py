@@ -261,8 +261,11 @@ def shift_costs(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, re
     cur, prev = cur.float(), prev.float()  # no FFT in half precision
     s = cur.shape[-1]
     n = s + reach
-    spec = lambda x: torch.fft.rfft2(x, s=(n, n))  # noqa: E731
-    lagged = lambda a, x: torch.fft.irfft2(spec(a) * spec(x).conj(), s=(n, n))  # Σ_p a(p)·x(p − d)  # noqa: E731
+
+    def lagged(a: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Σ_p a(p)·x(p − d) for every lag d (negative lags wrapped to the end)."""
+        return torch.fft.irfft2(torch.fft.rfft2(a, s=(n, n)) * torch.fft.rfft2(x, s=(n, n)).conj(), s=(n, n))
+
     m = changed.to(cur.dtype)
     cross = lagged(m * cur, prev).sum(1)  # (B, n, n)
     sq = lagged(m, prev.pow(2).sum(1, keepdim=True))[:, 0]
