@@ -4,7 +4,7 @@ python benchmarks/pusht_own_latents.py --data DIR --checkpoint RUN/snap-500 ... 
 
 Each test clip's posterior means drive a rollout from the clip's own first frame (and from its
 first 5): the best a transplant can do, since a donor's z can say no more. Prints JSON per
-checkpoint: the share of predicted frames in which the detector finds the agent, the error of
+checkpoint: the share of predicted frames in which the detector finds the agent (and per frame), the error of
 those it finds (px at 64 px) and the start state's error. `--strip`: four clips' true frames
 over the first checkpoint's rollouts from one frame.
 """
@@ -38,6 +38,7 @@ def measure(model: torch.nn.Module, frames: np.ndarray, positions: np.ndarray, k
     return {
         "given_frames": k,
         "agent_found": round(float(found.mean()), 4),
+        "agent_found_per_frame": [round(float(f), 3) for f in found.mean(0)],
         "error_of_found_px": round(float(err[found].mean()), 3) if found.any() else None,
         "start_state_px": round(float(start.mean()), 3),
     }
