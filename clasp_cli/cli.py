@@ -480,7 +480,7 @@ def train_cmd(
         typer.Option(
             "--posterior-shifts/--no-posterior-shifts",
             help="clasp, baseline: q(z) also reads how well each whole-pixel shift of the previous frame "
-            "explains the pixels that changed (default: off).",
+            "explains the pixels that changed (default: on for video clasp did not draw).",
         ),
     ] = None,
     posterior_sigma: Annotated[
@@ -494,7 +494,8 @@ def train_cmd(
         Optional[bool],
         typer.Option(
             "--posterior-unit/--no-posterior-unit",
-            help="clasp, baseline: q(z)'s mean starts at its inputs' scale, not near a constant (default: off).",
+            help="clasp, baseline: q(z)'s mean starts at its inputs' scale, not near a constant (default: on "
+            "for video clasp did not draw).",
         ),
     ] = None,
     latent_transform: Annotated[
@@ -502,7 +503,7 @@ def train_cmd(
         typer.Option(
             "--latent-transform/--no-latent-transform",
             help="clasp, baseline: z also multiplies the generator's output, as the supervised model's "
-            "action does (default: off).",
+            "action does (default: on for video clasp did not draw).",
         ),
     ] = None,
     skips: Annotated[
@@ -529,8 +530,9 @@ def train_cmd(
         Optional[bool],
         typer.Option(
             "--posterior-frames/--posterior-encodings",
-            help="q(z) reads the two frames stacked, or their encodings (default: frames for video clasp "
-            "did not draw). With --posterior-shifts, encodings means the shift costs alone.",
+            help="q(z) reads the two frames stacked, or their encodings (default). With --posterior-shifts "
+            "(the default for video clasp did not draw), frames adds an encoder of the pair beside the shift "
+            "costs, and encodings means the shift costs alone.",
         ),
     ] = None,
     size: Annotated[

@@ -85,9 +85,9 @@ class ModelConfig:
     # from a decoder that does not yet carry it (docs/pusht.md). With posterior_frames, beside the
     # pair encoder's features; without, in place of the encodings g: q(z) then reads motion only.
     posterior_shifts: bool = False
-    # q(z)'s standard deviation at initialisation. A z that starts as noise around a small mean is
-    # ignored by the decoder, and nothing then makes it informative (below the free nats the KL
-    # sends no gradient): a small one starts z as the posterior's mean (docs/pusht.md).
+    # q(z)'s standard deviation at initialisation. A small one starts z near the posterior's mean,
+    # but its KL is then above the free nats, and on PushT the KL took σ back to 1 within ~150
+    # steps (docs/experiments.md): posterior_unit is what the defaults use instead.
     posterior_sigma: float = 1.0
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
