@@ -118,7 +118,6 @@ LIMITS: dict[str, Limit] = {
     "kl_free": Limit(0, 1e3),
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
-    "posterior_sigma": Limit(1e-4, 10),
     "motion_weight": Limit(0, 1e4),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
@@ -483,13 +482,6 @@ def train_cmd(
             "explains the pixels that changed (default: on for video clasp did not draw).",
         ),
     ] = None,
-    posterior_sigma: Annotated[
-        Optional[float],
-        typer.Option(
-            metavar="S",
-            help="clasp, baseline: q(z)'s standard deviation at initialisation (default: 1).",
-        ),
-    ] = None,
     posterior_unit: Annotated[
         Optional[bool],
         typer.Option(
@@ -516,6 +508,14 @@ def train_cmd(
             help="How frames are predicted: drawn from the model's state, or the previous frame's pixels "
             "moved (composited by masks) or carried (picked up where they are) (for agents small in the "
             "image; default: carry for video clasp did not draw).",
+        ),
+    ] = None,
+    hard_masks: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--hard-masks/--soft-masks",
+            help="Moved or carried frames: each mask says yes or no per pixel, so that an agent moves whole "
+            "and leaves no ghost (default: soft).",
         ),
     ] = None,
     motion_weight: Annotated[
@@ -597,10 +597,10 @@ def train_cmd(
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
-        given={"skips": skips, "output": output, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
+        given={"skips": skips, "output": output, "hard_masks": hard_masks, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
-               "posterior_sigma": posterior_sigma, "posterior_unit": posterior_unit,
+               "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip

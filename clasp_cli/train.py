@@ -143,10 +143,10 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     return {
         "skips": model_cfg.skips or variant in TEXTURED,
         "output": "carry" if undrawn else model_cfg.output,
+        "hard_masks": model_cfg.hard_masks,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,
-        "posterior_sigma": model_cfg.posterior_sigma,
         "posterior_unit": latent or model_cfg.posterior_unit,
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,

@@ -233,6 +233,42 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
+@pytest.mark.parametrize("carry", [False, True])
+def test_hard_masks_move_a_pixel_whole_and_leave_no_ghost_and_pass_the_soft_gradient(carry: bool) -> None:
+    prev = torch.full((1, 3, 16, 16), 0.5)
+    prev[0, :, 5, 5] = 1.0
+    out = {}
+    for hard in (False, True):
+        mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=carry, hard=hard)
+        with torch.no_grad():
+            mover.head.weight.zero_()
+            taps = torch.full((2, 1, 9), -30.0)
+            taps[0, :, 6] = 30.0  # 2 px left
+            taps[1, :, 3] = 30.0  # 1 px down
+            mover.head.bias.copy_(taps.flatten())
+        decoded = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
+        decoded[:, :3] = 0.5  # the drawing: the floor
+        if carry:
+            decoded[:, 3] = -50.0
+            decoded[:, 3, 5, 5] = 0.4  # the bright pixel picked up at 0.6 only
+            decoded[:, 4] = -50.0  # draw over nothing
+        else:
+            decoded[:, 3] = 50.0  # the copy everywhere ...
+            decoded[:, 3, 6, 3] = 0.0
+            decoded[:, 4, 6, 3] = 0.4  # ... but where the pixel lands: moved at 0.4, copied at 0.3
+        decoded.requires_grad_(True)
+        x = mover(decoded, torch.zeros(1, 8), prev)
+        x[0, 0, 6, 3].backward()
+        out[hard] = (x.detach()[0, 0], decoded.grad.abs().sum())
+    soft, hard = out[False][0], out[True][0]
+    assert 0.55 < float(soft[6, 3]) < 0.95  # soft: part of the pixel arrives ...
+    assert float(hard[6, 3]) == pytest.approx(1.0)  # hard: all of it
+    if carry:
+        assert float(soft[5, 5]) > 0.55  # ... and a ghost stays behind
+        assert float(hard[5, 5]) == pytest.approx(0.5)
+    assert out[True][1] > 0  # the soft masks' gradient still reaches the decoder
+
+
 def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
     torch.manual_seed(0)
     m = CLASP(ModelConfig(**TINY, output="carry", posterior_frames=True))
@@ -335,13 +371,11 @@ def test_a_posterior_that_reads_shift_costs_finds_a_discs_move() -> None:
 def test_a_unit_posterior_starts_with_a_mean_at_its_inputs_scale_and_one_sigma_for_all() -> None:
     torch.manual_seed(0)
     x = torch.randn(512, 64)
-    default, unit = GaussianMLP(64, (32, 16), 4, sigma=0.1), GaussianMLP(64, (32, 16), 4, sigma=0.1, unit=True)
+    default, unit = GaussianMLP(64, (32, 16), 4), GaussianMLP(64, (32, 16), 4, unit=True)
     with torch.no_grad():
         (mu_d, _), (mu_u, logvar_u) = default(x), unit(x)
     assert mu_d.std(0).mean() < 0.2 < 0.5 < mu_u.std(0).mean() < 2.0  # the default's mean is near a constant
-    assert torch.allclose(logvar_u, torch.full_like(logvar_u, 2 * math.log(0.1)))
-    with pytest.raises(ValueError, match="posterior_sigma"):
-        ModelConfig(posterior_sigma=0.0).check()
+    assert torch.allclose(logvar_u, torch.zeros_like(logvar_u))
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

@@ -59,6 +59,7 @@ class CLASP(WorldModel):
                 cfg.image_size,
                 cfg.whole_pixel_moves,
                 carry=cfg.output == "carry",
+                hard=cfg.hard_masks,
             )
             if self.moves
             else None
@@ -75,7 +76,7 @@ class CLASP(WorldModel):
             )
             reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
-            self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, cfg.posterior_sigma, cfg.posterior_unit)
+            self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
         if cfg.composable and not cfg.supervised:

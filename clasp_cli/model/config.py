@@ -74,6 +74,9 @@ class ModelConfig:
     move_kernels: int = 2
     kernel_size: int = 17
     whole_pixel_moves: bool = True  # moves by whole pixels: sub-pixel blends blur an agent away
+    # Each mask says yes or no per pixel (moved or carried frames): half-picked pixels leave ghosts,
+    # and over a rollout an agent and the scene dissolve into haze (model/networks.py).
+    hard_masks: bool = False
     # q(z_t | x_t, x_{t-1}) read from the two frames stacked, by an encoder of its own, instead of
     # from their encodings g. Where frames are carried, the decoder copies what it draws from the
     # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
@@ -85,10 +88,6 @@ class ModelConfig:
     # from a decoder that does not yet carry it (docs/pusht.md). With posterior_frames, beside the
     # pair encoder's features; without, in place of the encodings g: q(z) then reads motion only.
     posterior_shifts: bool = False
-    # q(z)'s standard deviation at initialisation. A small one starts z near the posterior's mean,
-    # but its KL is then above the free nats, and on PushT the KL took σ back to 1 within ~150
-    # steps (docs/experiments.md): posterior_unit is what the defaults use instead.
-    posterior_sigma: float = 1.0
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -164,8 +163,6 @@ class ModelConfig:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
-        if not self.posterior_sigma > 0:
-            raise ValueError(f"posterior_sigma must be > 0 (a standard deviation), got {self.posterior_sigma}")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         for f in fields(self):
@@ -201,6 +198,7 @@ _REMOVED = {
     "independence_warmup": 0,
     "skip_source": "first",
     "comp_prefix": True,
+    "posterior_sigma": 1.0,
 }
 
 

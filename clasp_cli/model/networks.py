@@ -3,8 +3,6 @@ the LSTM stack."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -117,13 +115,24 @@ class PixelMover(nn.Module):
 
     `whole`: each kernel moves by whole pixels (its largest tap, the softmax's gradient passed
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
-    agent fades within a few frames (docs/pusht.md)."""
+    agent fades within a few frames (docs/pusht.md).
+    `hard`: each mask says yes or no per pixel in the forward pass (its gradient the soft mask's,
+    passed straight through). A mask of 0.5 carries half an agent and leaves half behind; where
+    the move is uncertain that halves the error of a guess, and over a rollout the agent and the
+    T dissolve into haze (docs/pusht.md)."""
 
     def __init__(
-        self, g_dim: int, kernels: int, size: int, image_size: int, whole: bool = True, carry: bool = False
+        self,
+        g_dim: int,
+        kernels: int,
+        size: int,
+        image_size: int,
+        whole: bool = True,
+        carry: bool = False,
+        hard: bool = False,
     ) -> None:
         super().__init__()
-        self.kernels, self.size, self.whole, self.carry = kernels, size, whole, carry
+        self.kernels, self.size, self.whole, self.carry, self.hard = kernels, size, whole, carry, hard
         self.head = nn.Linear(g_dim, 2 * kernels * size)
         if carry:  # the pick-up masks also read the previous frame's own pixels: an object's colour
             self.pick = nn.Conv2d(3, kernels, 3, 1, 1)
@@ -158,17 +167,25 @@ class PixelMover(nn.Module):
             # out[i, j] = Σ_d wy[d]·Σ_e wx[e]·prev[i + d − r, j + e − r]: along x, then along y.
             moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
             layers = torch.cat([prev[:, None], moved, drawn[:, None]], dim=1)  # (B, n + 2, 3, S, S)
-            masks = decoded[:, 3:].softmax(1)[:, :, None]  # (B, n + 2, 1, S, S)
-            return (masks * layers).sum(1)
-        alpha = (decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid()[:, :, None]  # (B, n, 1, S, S)
+            masks = decoded[:, 3:].softmax(1)
+            if self.hard:
+                masks = F.one_hot(masks.argmax(1), n + 2).movedim(-1, 1).to(masks.dtype) + masks - masks.detach()
+            return (masks[:, :, None] * layers).sum(1)  # masks (B, n + 2, 1, S, S)
+        alpha = self._decided((decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid())[:, :, None]  # (B, n, 1, S, S)
         layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
         moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
         kept = (1 - alpha).prod(1)  # what no kernel picked up stays; the rest is drawn anew
         out = kept * prev + (1 - kept) * drawn
         for i in range(n):
             out = moved[:, i, :3] + (1 - moved[:, i, 3:]) * out
-        over = decoded[:, 3 + n :].sigmoid()
+        over = self._decided(decoded[:, 3 + n :].sigmoid())
         return over * drawn + (1 - over) * out
+
+    def _decided(self, mask: torch.Tensor) -> torch.Tensor:
+        """A sigmoid mask as it is (soft), or rounded to 0 or 1 with its gradient (hard)."""
+        if not self.hard:
+            return mask
+        return (mask > 0.5).to(mask.dtype) + mask - mask.detach()
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
@@ -182,10 +199,10 @@ def mlp(sizes: list[int]) -> nn.Sequential:
 
 
 class GaussianMLP(nn.Module):
-    """An MLP that outputs a diagonal Gaussian: (mean, log-variance), the standard deviation
-    starting near `sigma` for every input; `unit`: the mean starting at its inputs' scale."""
+    """An MLP that outputs a diagonal Gaussian: (mean, log-variance); `unit`: the mean starting at
+    its inputs' scale, the standard deviation at 1 for every input."""
 
-    def __init__(self, d_in: int, hidden: tuple[int, ...], d_out: int, sigma: float = 1.0, unit: bool = False) -> None:
+    def __init__(self, d_in: int, hidden: tuple[int, ...], d_out: int, unit: bool = False) -> None:
         super().__init__()
         self.net = mlp([d_in, *hidden, 2 * d_out])
         with torch.no_grad():
@@ -195,7 +212,6 @@ class GaussianMLP(nn.Module):
                         nn.init.kaiming_normal_(layer.weight, a=LEAK)
                         nn.init.zeros_(layer.bias)
                 self.net[-1].weight[d_out:] = 0.0  # the same σ for every input
-            self.net[-1].bias[d_out:] += 2 * math.log(sigma)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mu, logvar = self.net(x).chunk(2, dim=-1)
