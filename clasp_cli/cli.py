@@ -467,6 +467,13 @@ def train_cmd(
             metavar="C", help="clasp: each composed latent adds C latents (default: 4; 2 for video clasp did not draw)."
         ),
     ] = None,
+    comp_per_frame: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--comp-per-frame/--comp-as-all",
+            help="clasp: a composed frame weighs as much as one predicted frame, or as much as all of them (default).",
+        ),
+    ] = None,
     comp_frames: Annotated[
         Optional[int],
         typer.Option(
@@ -601,7 +608,7 @@ def train_cmd(
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "posterior_unit": posterior_unit,
-               "comp_len": comp_len, "comp_frames": comp_frames},  # fmt: skip
+               "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

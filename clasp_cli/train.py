@@ -157,6 +157,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         # was four frames before, on average (docs/pusht.md)
         "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
         "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
+        "comp_per_frame": model_cfg.comp_per_frame,
     }
 
 

@@ -233,6 +233,20 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
+def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:
+    x = frames(2, 7)  # six predicted frames, one composed (frame 4)
+    parts = {}
+    for per_frame in (False, True):
+        torch.manual_seed(0)
+        m = CLASP(ModelConfig(**TINY, comp_len=4, comp_per_frame=per_frame))
+        torch.manual_seed(1)
+        loss, logs = m.loss(x, n_cond=2)
+        parts[per_frame] = (float(loss.detach()), float(logs["rec_comp"]))
+    (as_all, comp), (per_frame, comp_again) = parts[False], parts[True]
+    assert comp == pytest.approx(comp_again) and comp > 1.0
+    assert as_all - per_frame == pytest.approx(comp * (1 - 1 / 6), rel=1e-4)
+
+
 @pytest.mark.parametrize("carry", [False, True])
 def test_hard_masks_move_a_pixel_whole_and_leave_no_ghost_and_pass_the_soft_gradient(carry: bool) -> None:
     prev = torch.full((1, 3, 16, 16), 0.5)

@@ -266,7 +266,10 @@ class CLASP(WorldModel):
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
         if self.composition_targets(frames.shape[1]):
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
-            loss = loss + rec_comp + cfg.beta_nu * kl_nu
+            share = (
+                len(self.composition_targets(frames.shape[1])) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0
+            )
+            loss = loss + share * rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp, kl_nu=kl_nu)
         if cfg.semi_supervised:
             label = self.label_term(z, actions)

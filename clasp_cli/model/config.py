@@ -38,6 +38,11 @@ class ModelConfig:
     # frames are carried, one carry moves a pixel at most kernel_size // 2: a composition is
     # decoded by one, so it must stay within that reach (docs/pusht.md).
     comp_frames: int = 0
+    # L_comp weighs each composed frame as much as one predicted frame, as the paper's sum over
+    # frames does, instead of as much as all of them together (both terms averaged over their own
+    # frames). With one composed frame among fourteen, that share taught a carried decoder to hedge
+    # its masks (docs/pusht.md).
+    comp_per_frame: bool = False
     # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
