@@ -517,12 +517,12 @@ def train_cmd(
             "image; default: carry for video clasp did not draw).",
         ),
     ] = None,
-    hard_masks: Annotated[
+    round_masks: Annotated[
         Optional[bool],
         typer.Option(
-            "--hard-masks/--soft-masks",
-            help="Moved or carried frames: each mask says yes or no per pixel, so that an agent moves whole "
-            "and leaves no ghost (default: soft).",
+            "--round-masks/--soft-masks",
+            help="Moved or carried frames: when the model predicts, each mask says yes or no per pixel, so "
+            "that an agent moves whole and leaves no ghost; trained soft (default: on where frames are carried).",
         ),
     ] = None,
     motion_weight: Annotated[
@@ -604,7 +604,7 @@ def train_cmd(
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
-        given={"skips": skips, "output": output, "hard_masks": hard_masks, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
+        given={"skips": skips, "output": output, "round_masks": round_masks, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "posterior_unit": posterior_unit,

@@ -143,7 +143,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     return {
         "skips": model_cfg.skips or variant in TEXTURED,
         "output": "carry" if undrawn else model_cfg.output,
-        "hard_masks": model_cfg.hard_masks,
+        "round_masks": undrawn or model_cfg.round_masks,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,

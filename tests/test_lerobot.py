@@ -139,6 +139,7 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert doc["model"]["skips"] is True  # a scene clasp did not draw: the decoder copies it through skips
     # and carries the previous frame's pixels, with the pixels that change weighed more
     assert doc["model"]["output"] == "carry" and doc["model"]["motion_weight"] == 10.0
+    assert doc["model"]["round_masks"] is True  # its masks say yes or no when it predicts
     # q(z) reads how each whole-pixel shift explains the changed pixels, from a mean at unit scale,
     # and z multiplies the generator's output
     assert doc["model"]["posterior_shifts"] is True and doc["model"]["posterior_frames"] is False

@@ -162,6 +162,10 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
     assert _upgrade({"supervised": True})["kind"] == "supervised"
     with pytest.raises(ValueError, match="independence"):
         ModelConfig.from_dict({"independence": 0.5})
+    assert ModelConfig.from_dict({"posterior_sigma": 1.0, "hard_masks": False}) == ModelConfig()
+    for name, on in (("posterior_sigma", 0.05), ("hard_masks", True)):
+        with pytest.raises(ValueError, match=name):
+            ModelConfig.from_dict({name: on})
     with pytest.raises(ValueError, match="z_dim"):
         ModelConfig.from_dict({"z_dim": 0})
     with pytest.raises(ValueError, match="beta_z"):
@@ -248,39 +252,34 @@ def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:
 
 
 @pytest.mark.parametrize("carry", [False, True])
-def test_hard_masks_move_a_pixel_whole_and_leave_no_ghost_and_pass_the_soft_gradient(carry: bool) -> None:
+def test_rounded_masks_move_a_pixel_whole_and_leave_no_ghost_when_predicting_only(carry: bool) -> None:
     prev = torch.full((1, 3, 16, 16), 0.5)
     prev[0, :, 5, 5] = 1.0
-    out = {}
-    for hard in (False, True):
-        mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=carry, hard=hard)
-        with torch.no_grad():
-            mover.head.weight.zero_()
-            taps = torch.full((2, 1, 9), -30.0)
-            taps[0, :, 6] = 30.0  # 2 px left
-            taps[1, :, 3] = 30.0  # 1 px down
-            mover.head.bias.copy_(taps.flatten())
-        decoded = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
-        decoded[:, :3] = 0.5  # the drawing: the floor
-        if carry:
-            decoded[:, 3] = -50.0
-            decoded[:, 3, 5, 5] = 0.4  # the bright pixel picked up at 0.6 only
-            decoded[:, 4] = -50.0  # draw over nothing
-        else:
-            decoded[:, 3] = 50.0  # the copy everywhere ...
-            decoded[:, 3, 6, 3] = 0.0
-            decoded[:, 4, 6, 3] = 0.4  # ... but where the pixel lands: moved at 0.4, copied at 0.3
-        decoded.requires_grad_(True)
-        x = mover(decoded, torch.zeros(1, 8), prev)
-        x[0, 0, 6, 3].backward()
-        out[hard] = (x.detach()[0, 0], decoded.grad.abs().sum())
-    soft, hard = out[False][0], out[True][0]
-    assert 0.55 < float(soft[6, 3]) < 0.95  # soft: part of the pixel arrives ...
-    assert float(hard[6, 3]) == pytest.approx(1.0)  # hard: all of it
+    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=carry, rounded=True)
+    with torch.no_grad():
+        mover.head.weight.zero_()
+        taps = torch.full((2, 1, 9), -30.0)
+        taps[0, :, 6] = 30.0  # 2 px left
+        taps[1, :, 3] = 30.0  # 1 px down
+        mover.head.bias.copy_(taps.flatten())
+    decoded = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
+    decoded[:, :3] = 0.5  # the drawing: the floor
+    if carry:
+        decoded[:, 3] = -50.0
+        decoded[:, 3, 5, 5] = 0.4  # the bright pixel picked up at 0.6 only
+        decoded[:, 4] = -50.0  # draw over nothing
+    else:
+        decoded[:, 3] = 50.0  # the copy everywhere ...
+        decoded[:, 3, 6, 3] = 0.0
+        decoded[:, 4, 6, 3] = 0.4  # ... but where the pixel lands: moved at 0.4, copied at 0.3
+    with torch.no_grad():
+        soft = mover.train()(decoded, torch.zeros(1, 8), prev)[0, 0]
+        rounded = mover.eval()(decoded, torch.zeros(1, 8), prev)[0, 0]
+    assert 0.55 < float(soft[6, 3]) < 0.95  # training: part of the pixel arrives ...
+    assert float(rounded[6, 3]) == pytest.approx(1.0)  # predicting: all of it
     if carry:
         assert float(soft[5, 5]) > 0.55  # ... and a ghost stays behind
-        assert float(hard[5, 5]) == pytest.approx(0.5)
-    assert out[True][1] > 0  # the soft masks' gradient still reaches the decoder
+        assert float(rounded[5, 5]) == pytest.approx(0.5)
 
 
 def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:

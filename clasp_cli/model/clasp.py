@@ -59,7 +59,7 @@ class CLASP(WorldModel):
                 cfg.image_size,
                 cfg.whole_pixel_moves,
                 carry=cfg.output == "carry",
-                hard=cfg.hard_masks,
+                rounded=cfg.round_masks,
             )
             if self.moves
             else None

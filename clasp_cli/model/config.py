@@ -79,9 +79,9 @@ class ModelConfig:
     move_kernels: int = 2
     kernel_size: int = 17
     whole_pixel_moves: bool = True  # moves by whole pixels: sub-pixel blends blur an agent away
-    # Each mask says yes or no per pixel (moved or carried frames): half-picked pixels leave ghosts,
-    # and over a rollout an agent and the scene dissolve into haze (model/networks.py).
-    hard_masks: bool = False
+    # When the model predicts (not in training), each mask of moved or carried frames says yes or
+    # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
+    round_masks: bool = False
     # q(z_t | x_t, x_{t-1}) read from the two frames stacked, by an encoder of its own, instead of
     # from their encodings g. Where frames are carried, the decoder copies what it draws from the
     # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
@@ -204,6 +204,7 @@ _REMOVED = {
     "skip_source": "first",
     "comp_prefix": True,
     "posterior_sigma": 1.0,
+    "hard_masks": False,
 }
 
 

@@ -116,10 +116,11 @@ class PixelMover(nn.Module):
     `whole`: each kernel moves by whole pixels (its largest tap, the softmax's gradient passed
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
     agent fades within a few frames (docs/pusht.md).
-    `hard`: each mask says yes or no per pixel in the forward pass (its gradient the soft mask's,
-    passed straight through). A mask of 0.5 carries half an agent and leaves half behind; where
-    the move is uncertain that halves the error of a guess, and over a rollout the agent and the
-    T dissolve into haze (docs/pusht.md)."""
+    `rounded`: when predicting (not training), each mask says yes or no per pixel. Trained, a mask
+    of 0.5 that carries half an agent and leaves half behind halves the error of an uncertain
+    move; rolled out, such halves compound and the agent and the T dissolve into haze within a few
+    frames. Rounded in training too (the gradient passed straight through), the decoder learned to
+    draw every pixel anew instead (docs/experiments.md)."""
 
     def __init__(
         self,
@@ -129,10 +130,10 @@ class PixelMover(nn.Module):
         image_size: int,
         whole: bool = True,
         carry: bool = False,
-        hard: bool = False,
+        rounded: bool = False,
     ) -> None:
         super().__init__()
-        self.kernels, self.size, self.whole, self.carry, self.hard = kernels, size, whole, carry, hard
+        self.kernels, self.size, self.whole, self.carry, self.rounded = kernels, size, whole, carry, rounded
         self.head = nn.Linear(g_dim, 2 * kernels * size)
         if carry:  # the pick-up masks also read the previous frame's own pixels: an object's colour
             self.pick = nn.Conv2d(3, kernels, 3, 1, 1)
@@ -168,8 +169,8 @@ class PixelMover(nn.Module):
             moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
             layers = torch.cat([prev[:, None], moved, drawn[:, None]], dim=1)  # (B, n + 2, 3, S, S)
             masks = decoded[:, 3:].softmax(1)
-            if self.hard:
-                masks = F.one_hot(masks.argmax(1), n + 2).movedim(-1, 1).to(masks.dtype) + masks - masks.detach()
+            if self.rounded and not self.training:
+                masks = F.one_hot(masks.argmax(1), n + 2).movedim(-1, 1).to(masks.dtype)
             return (masks[:, :, None] * layers).sum(1)  # masks (B, n + 2, 1, S, S)
         alpha = self._decided((decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid())[:, :, None]  # (B, n, 1, S, S)
         layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
@@ -182,10 +183,10 @@ class PixelMover(nn.Module):
         return over * drawn + (1 - over) * out
 
     def _decided(self, mask: torch.Tensor) -> torch.Tensor:
-        """A sigmoid mask as it is (soft), or rounded to 0 or 1 with its gradient (hard)."""
-        if not self.hard:
-            return mask
-        return (mask > 0.5).to(mask.dtype) + mask - mask.detach()
+        """A sigmoid mask as it is, or rounded to 0 or 1 (`rounded`, when predicting)."""
+        if self.rounded and not self.training:
+            return (mask > 0.5).to(mask.dtype)
+        return mask
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
