@@ -471,7 +471,8 @@ def train_cmd(
         Optional[bool],
         typer.Option(
             "--comp-per-frame/--comp-as-all",
-            help="clasp: a composed frame weighs as much as one predicted frame, or as much as all of them (default).",
+            help="clasp: a composed frame weighs as much as one predicted frame, or as much as all of them "
+            "(default: as all; as one for video clasp did not draw).",
         ),
     ] = None,
     comp_frames: Annotated[

@@ -157,7 +157,9 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         # was four frames before, on average (docs/pusht.md)
         "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
         "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
-        "comp_per_frame": model_cfg.comp_per_frame,
+        # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
+        # carrying decoder to hedge (docs/pusht.md)
+        "comp_per_frame": undrawn or model_cfg.comp_per_frame,
     }
 
 

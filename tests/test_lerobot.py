@@ -145,6 +145,7 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert doc["model"]["posterior_shifts"] is True and doc["model"]["posterior_frames"] is False
     assert doc["model"]["posterior_unit"] is True and doc["model"]["latent_transform"] is True
     assert (doc["model"]["comp_len"], doc["model"]["comp_frames"]) == (2, 1)  # a composition a carry reaches
+    assert doc["model"]["comp_per_frame"] is True  # that weighs as one predicted frame
     assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 6.0
     assert doc["model"]["teacher_posterior"] is False  # every step's error trains q(z)
     first = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
