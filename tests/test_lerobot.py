@@ -149,8 +149,10 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 6.0
     assert doc["model"]["teacher_posterior"] is False  # every step's error trains q(z)
     first = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
-    # the first step's KL is not in its loss: β_z rises from 0 (at full β_z the free nats alone add 6)
-    assert abs(first["loss"] - first["rec"] - first["rec_comp"]) < 1.0
+    # the first step's KL is not in its loss: β_z rises from 0 (at full β_z the free nats alone add 6);
+    # the composed frame weighs as one of the predicted ones
+    predicted = doc["model"]["n_cond"] + doc["model"]["n_future"] - 1
+    assert abs(first["loss"] - first["rec"] - first["rec_comp"] / predicted) < 1.0
     res = run("fit-map", "--checkpoint", run_dir / "last", "--data", root, "--map-steps", 20, "--heldout", 2)
     assert res.exit_code == 0, res.output
     fit = json.loads(res.stdout)
