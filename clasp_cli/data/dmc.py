@@ -9,7 +9,6 @@ Every episode is a pure function of (seed, index); the last `n_test` are the "te
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import time
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.data.lerobot_write import write_v3
-from clasp_cli.data.staging import SYNTHETIC_MARK, staged_out
+from clasp_cli.data.staging import SYNTHETIC_MARK, render_pool, staged_out
 from clasp_cli.media import write_video
 from clasp_cli.progress import progress_bar
 from clasp_cli.sim.dmc import (
@@ -105,8 +104,7 @@ def generate_dmc(
                     episodes[i] = ep
                     bar.advance(length)
             else:
-                # Fresh processes: a GL context does not survive a fork (this one may hold one).
-                with mp.get_context("spawn").Pool(workers) as pool:
+                with render_pool(workers) as pool:
                     for i, ep in pool.imap_unordered(_episode, tasks):
                         episodes[i] = ep
                         bar.advance(length)

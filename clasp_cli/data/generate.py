@@ -7,7 +7,6 @@ number of workers. The folder is built under a temporary name and renamed when c
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import signal
 import sys
@@ -29,7 +28,14 @@ from clasp_cli.data.dataset import (
     contents_checksum,
 )
 from clasp_cli.data.labels import write_labels
-from clasp_cli.data.staging import SYNTHETIC_MARK, mark_done, partial_out, staged_out, term_as_interrupt
+from clasp_cli.data.staging import (
+    SYNTHETIC_MARK,
+    mark_done,
+    partial_out,
+    render_pool,
+    staged_out,
+    term_as_interrupt,
+)
 from clasp_cli.errors import ClaspError
 from clasp_cli.files import clasp_home
 from clasp_cli.media import write_image, write_video
@@ -227,8 +233,7 @@ def _render(
         finally:
             _W.clear()
         return
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-    with ctx.Pool(workers, _worker_init, (cfg, str(root), source, True)) as pool:
+    with render_pool(workers, _worker_init, (cfg, str(root), source, True)) as pool:
         yield from pool.imap_unordered(_render_chunk, tasks)
 
 

@@ -10,7 +10,6 @@ episodes are the dataset's "test" split.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.data.lerobot_write import write_v3
-from clasp_cli.data.staging import SYNTHETIC_MARK, staged_out
+from clasp_cli.data.staging import SYNTHETIC_MARK, render_pool, staged_out
 from clasp_cli.media import write_video
 from clasp_cli.progress import progress_bar
 from clasp_cli.sim.pusht import ENV_STATE, STEP_PX, WORLD_PX, block_moves, explore, make_env
@@ -71,8 +70,7 @@ def generate_pusht(
                     episodes[i] = ep
                     bar.advance(length)
             else:
-                ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-                with ctx.Pool(workers) as pool:
+                with render_pool(workers) as pool:
                     for i, ep in pool.imap_unordered(_episode, tasks):
                         episodes[i] = ep
                         bar.advance(length)

@@ -1,15 +1,17 @@
 """Where gen-data builds a dataset: a folder beside `--out` that becomes it only when complete,
-a resumable partial render for long ones, and a lock that keeps a second gen-data out."""
+a resumable partial render for long ones, a lock that keeps a second gen-data out, and the
+processes that render it."""
 
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import shutil
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -164,3 +166,12 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def render_pool(workers: int, initializer: Callable[..., None] | None = None, initargs: tuple = ()) -> mp.pool.Pool:
+    """A pool of fresh render processes. Never forked from this one: after torch has started its
+    threads (`clasp train` renders its default dataset), or where a GL context is open, a forked
+    child can wait forever on a lock a thread held at the fork (a test run hung so). The fork
+    server starts them from a clean process once; where there is none, they are spawned."""
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return mp.get_context(method).Pool(workers, initializer, initargs)
