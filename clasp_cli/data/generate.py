@@ -233,7 +233,7 @@ def _render(
         finally:
             _W.clear()
         return
-    with render_pool(workers, _worker_init, (cfg, str(root), source, True)) as pool:
+    with render_pool(workers, __name__, _worker_init, (cfg, str(root), source, True)) as pool:
         yield from pool.imap_unordered(_render_chunk, tasks)
 
 

@@ -70,7 +70,7 @@ def generate_pusht(
                     episodes[i] = ep
                     bar.advance(length)
             else:
-                with render_pool(workers) as pool:
+                with render_pool(workers, __name__) as pool:
                     for i, ep in pool.imap_unordered(_episode, tasks):
                         episodes[i] = ep
                         bar.advance(length)

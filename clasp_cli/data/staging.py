@@ -168,10 +168,16 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def render_pool(workers: int, initializer: Callable[..., None] | None = None, initargs: tuple = ()) -> mp.pool.Pool:
-    """A pool of fresh render processes. Never forked from this one: after torch has started its
-    threads (`clasp train` renders its default dataset), or where a GL context is open, a forked
-    child can wait forever on a lock a thread held at the fork (a test run hung so). The fork
-    server starts them from a clean process once; where there is none, they are spawned."""
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    return mp.get_context(method).Pool(workers, initializer, initargs)
+def render_pool(
+    workers: int, preload: str, initializer: Callable[..., None] | None = None, initargs: tuple = ()
+) -> mp.pool.Pool:
+    """A pool of fresh render processes that run functions of the module `preload`. Never forked
+    from this one: after torch has started its threads (`clasp train` renders its default
+    dataset), or where a GL context is open, a forked child can wait forever on a lock a thread
+    held at the fork (a test run hung so). The fork server, which imports `preload` once and runs
+    nothing, forks them; where there is none, they are spawned."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn").Pool(workers, initializer, initargs)
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload([preload])  # the first pool's server serves later ones as it is
+    return ctx.Pool(workers, initializer, initargs)
