@@ -212,16 +212,21 @@ def test_the_pixel_mover_moves_a_pixel_by_its_kernels_offset_and_copies_where_th
     torch.testing.assert_close(mover(pick, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
+def move_left_2_down_1(mover: PixelMover) -> None:
+    """One 9-tap kernel that moves every pixel 2 px left and 1 px down, whatever g says."""
+    with torch.no_grad():
+        mover.head.weight.zero_()
+        taps = torch.full((2, 1, 9), -30.0)
+        taps[0, :, 6] = 30.0  # along x, tap 6 of 0..8 reads two pixels to the right: 2 px left
+        taps[1, :, 3] = 30.0  # along y, tap 3 reads one pixel up: 1 px down
+        mover.head.bias.copy_(taps.flatten())
+
+
 def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_were() -> None:
     mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=True)
     prev = torch.full((1, 3, 16, 16), 0.5)
     prev[0, :, 5, 5] = 1.0
-    with torch.no_grad():
-        mover.head.weight.zero_()
-        taps = torch.full((2, 1, 9), -30.0)
-        taps[0, :, 6] = 30.0  # 2 px left
-        taps[1, :, 3] = 30.0  # 1 px down
-        mover.head.bias.copy_(taps.flatten())
+    move_left_2_down_1(mover)
     assert mover.mask_bias == (-4.0, -4.0)
     decoded = torch.zeros(1, 3 + 2, 16, 16)
     decoded[:, :3] = 0.25  # what the decoder draws: a floor darker than the frame's
@@ -256,12 +261,7 @@ def test_rounded_masks_move_a_pixel_whole_and_leave_no_ghost_when_predicting_onl
     prev = torch.full((1, 3, 16, 16), 0.5)
     prev[0, :, 5, 5] = 1.0
     mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=carry, rounded=True)
-    with torch.no_grad():
-        mover.head.weight.zero_()
-        taps = torch.full((2, 1, 9), -30.0)
-        taps[0, :, 6] = 30.0  # 2 px left
-        taps[1, :, 3] = 30.0  # 1 px down
-        mover.head.bias.copy_(taps.flatten())
+    move_left_2_down_1(mover)
     decoded = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
     decoded[:, :3] = 0.5  # the drawing: the floor
     if carry:
