@@ -134,7 +134,8 @@ def _resumed_config(
 
 def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     """The model fields a new run takes from its data's kind: decoder skips for textured scenes; for
-    video clasp did not draw, carried frames and motion weights, and for its latent models (CLASP
+    video clasp did not draw, carried frames whose masks are rounded when predicting and motion
+    weights, one composed frame that weighs as one predicted frame, and for its latent models (CLASP
     and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
     the shift costs, starts at its inputs' scale and multiplies the generator's output; a
     bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
@@ -158,7 +159,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
         "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
         # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
-        # carrying decoder to hedge (docs/pusht.md)
+        # carrying decoder to erase the agent (docs/pusht.md)
         "comp_per_frame": undrawn or model_cfg.comp_per_frame,
     }
 

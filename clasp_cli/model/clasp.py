@@ -264,11 +264,10 @@ class CLASP(WorldModel):
         kl_z = kl_std_normal(mu, logvar).mean()
         loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
-        if self.composition_targets(frames.shape[1]):
+        composed = self.composition_targets(frames.shape[1])
+        if composed:
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
-            share = (
-                len(self.composition_targets(frames.shape[1])) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0
-            )
+            share = len(composed) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0  # of the predicted frames
             loss = loss + share * rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp, kl_nu=kl_nu)
         if cfg.semi_supervised:

@@ -40,8 +40,8 @@ class ModelConfig:
     comp_frames: int = 0
     # L_comp weighs each composed frame as much as one predicted frame, as the paper's sum over
     # frames does, instead of as much as all of them together (both terms averaged over their own
-    # frames). With one composed frame among fourteen, that share taught a carried decoder to hedge
-    # its masks (docs/pusht.md).
+    # frames). With one composed frame among fourteen, that share taught a carried decoder to erase
+    # the agent rather than carry it (docs/pusht.md).
     comp_per_frame: bool = False
     # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
     # likelihood) makes it the action (docs/experiments.md).
