@@ -122,3 +122,13 @@ def test_corrupt_dataset_is_a_clear_error(tmp_path: Path) -> None:
         ReacherDataset(tmp_path / "d").verify()
     with pytest.raises(ClaspError, match="not a clasp dataset"):
         ReacherDataset(tmp_path)
+
+
+def test_render_workers_are_fresh_processes_never_forks_of_the_caller() -> None:
+    """A worker forked after torch started its threads can wait forever on a lock one of them held."""
+    from clasp_cli.data.staging import render_pool
+    from clasp_cli.eval import plots  # noqa: F401  (in this process; no renderer imports it)
+
+    with render_pool(1, "clasp_cli.data.generate") as pool:
+        inherited = pool.apply(eval, ("'clasp_cli.eval.plots' in __import__('sys').modules",))
+    assert inherited is False
