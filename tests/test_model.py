@@ -3,10 +3,11 @@ import math
 import pytest
 import torch
 
-from clasp_cli.model.clasp import CLASP, motion_weights, reconstruction
+from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.model.networks import SHIFT_TEMPERATURE, GaussianMLP, PixelMover, kl_std_normal, shift_costs
+from clasp_cli.model.motion import SHIFT_TEMPERATURE, motion_weights, reconstruction, shift_costs
+from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 

@@ -15,6 +15,7 @@ import torch
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
+from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -25,7 +26,6 @@ from clasp_cli.model.networks import (
     kl_std_normal,
     mlp,
     sample,
-    shift_costs,
 )
 
 
@@ -370,34 +370,3 @@ class CLASP(WorldModel):
             return self.decode(g, skips)
         last = c.last.expand(b, *c.last.shape[1:])[:, None]
         return self.frames_from(g, last, [f[:, None] for f in skips])
-
-
-def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
-    """The N(x̂, I) negative log-likelihood of frames (B, N, 3, S, S): 0.5·Σ w·(x − x̂)² over a
-    frame's pixels and channels (w = 1, or per-pixel `weights` (B, N, 1, S, S) of mean 1), averaged
-    over frames (per-pixel means make the KL win and z collapse)."""
-    err = (x_hat - target).pow(2)
-    if weights is not None:
-        err = err * weights
-    return 0.5 * err.flatten(2).sum(-1).mean()
-
-
-# A pixel changes where some channel moves by more than this (on [0, 1]): above the noise of video
-# codecs, below the contrast of any agent against its floor.
-CHANGE = 0.05
-
-
-def changed_pixels(target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
-    """Where frames (..., 3, S, S) change between `source` and `target` (where the agent was, and
-    where it is), dilated by a pixel: 1 there, 0 elsewhere, (..., 1, S, S)."""
-    changed = ((target - source).abs().amax(dim=-3, keepdim=True) > CHANGE).to(target.dtype)
-    flat = changed.reshape(-1, 1, *changed.shape[-2:])
-    return torch.nn.functional.max_pool2d(flat, 3, 1, 1).view_as(changed)
-
-
-def motion_weights(target: torch.Tensor, source: torch.Tensor, lam: float) -> torch.Tensor:
-    """Per-pixel weights (B, N, 1, S, S) of mean 1 in each frame: 1 + λ where the pixel changes
-    between `source` and `target` (changed_pixels: to erase the agent where it was and draw it
-    where it is), 1 elsewhere."""
-    w = 1.0 + lam * changed_pixels(target, source)
-    return w / w.mean(dim=(-2, -1), keepdim=True)

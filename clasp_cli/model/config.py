@@ -88,7 +88,7 @@ class ModelConfig:
     # the pixels that change between the two frames.
     posterior_frames: bool = False
     # q(z) also reads, for every whole-pixel shift a kernel can make, how well the previous frame
-    # shifted by it explains the pixels that changed (networks.shift_costs): a small agent's move
+    # shifted by it explains the pixels that changed (motion.shift_costs): a small agent's move
     # is then in q(z)'s input from the first step, where an encoder would have to learn to see it
     # from a decoder that does not yet carry it (docs/pusht.md). With posterior_frames, beside the
     # pair encoder's features; without, in place of the encodings g: q(z) then reads motion only.
@@ -316,3 +316,48 @@ def build_config(
     train = replace(TrainConfig(**p["train"]), **{k: v for k, v in given.items() if k in _TRAIN_FIELDS})
     model.check()
     return model, train
+
+
+# What the decoder copies through skips: a static textured scene (the paper's choice, App. B), and
+# any video clasp did not draw.
+TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
+# Video clasp did not draw, whose agent may be small in the frame (PushT's disc is 12 of 4,096
+# pixels, cheaper to leave out than to draw): frames are predicted by carrying the previous one's
+# pixels, and the pixels that change weigh 1 + λ (docs/pusht.md).
+UNDRAWN = ("bair", "lerobot", "videos")
+UNDRAWN_MOTION_WEIGHT = 10.0
+UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
+UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
+UNDRAWN_KL_FREE = 6.0  # nats a transition, above what a move of a few px takes to half a pixel: ModelConfig.kl_free
+
+
+def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
+    """The model fields a new run takes from its data's kind: decoder skips for textured scenes; for
+    video clasp did not draw, carried frames whose masks are rounded when predicting and motion
+    weights, one composed frame that weighs as one predicted frame, and for its latent models (CLASP
+    and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
+    the shift costs, starts at its inputs' scale and multiplies the generator's output; a
+    bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
+    undrawn = variant in UNDRAWN
+    latent = undrawn and not model_cfg.labeled
+    return {
+        "skips": model_cfg.skips or variant in TEXTURED,
+        "output": "carry" if undrawn else model_cfg.output,
+        "round_masks": undrawn or model_cfg.round_masks,
+        "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
+        "posterior_frames": model_cfg.posterior_frames,
+        "posterior_shifts": latent or model_cfg.posterior_shifts,
+        "posterior_unit": latent or model_cfg.posterior_unit,
+        "latent_transform": latent or model_cfg.latent_transform,
+        "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,
+        "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
+        # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
+        "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
+        # one composition, of two moves: a carry reaches 8 px, and this agent is 11 px from where it
+        # was four frames before, on average (docs/pusht.md)
+        "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
+        "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
+        # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
+        # carrying decoder to erase the agent (docs/pusht.md)
+        "comp_per_frame": undrawn or model_cfg.comp_per_frame,
+    }

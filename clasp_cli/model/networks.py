@@ -259,40 +259,6 @@ class ActionTransform(nn.Module):
         return self.dec(self.enc(h) * self.act(a))
 
 
-# Softmin temperature of the shift costs, in squared colour (on [0, 1]) per changed pixel. On
-# PushT's AV1 frames neighbouring shifts differ by ~0.01: at 0.05 the softmin is flat (the linear
-# R² of the move from its expected shift 0.01), at 0.003 it peaks (0.33; 0.001: 0.35).
-SHIFT_TEMPERATURE = 0.003
-
-
-def shift_costs(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int) -> torch.Tensor:
-    """How well each whole-pixel shift of `prev` explains the pixels of `cur` that changed: for
-    frames (B, 3, S, S) and their changed-pixel mask (B, 1, S, S), softmin over the (2r+1)² shifts
-    d = (dy, dx), |dy|, |dx| ≤ r, of the mean over changed pixels p of ‖cur(p) − prev(p − d)‖².
-    Returns (B, (2r+1)²), row-major from (−r, −r), scaled by 2r+1 so that a layer initialised for
-    its (2r+1)² inputs sees a peak at unit scale; uniform where nothing changed.
-
-    A small agent's move is then read off the pixels that show it, not learned through the decoder
-    that must first draw it (docs/pusht.md). The three sums of the squared difference are
-    correlations over lags ≤ r, taken by FFT over frames padded with r zeros."""
-    cur, prev = cur.float(), prev.float()  # no FFT in half precision
-    s = cur.shape[-1]
-    n = s + reach
-
-    def lagged(a: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """Σ_p a(p)·x(p − d) for every lag d (negative lags wrapped to the end)."""
-        return torch.fft.irfft2(torch.fft.rfft2(a, s=(n, n)) * torch.fft.rfft2(x, s=(n, n)).conj(), s=(n, n))
-
-    m = changed.to(cur.dtype)
-    cross = lagged(m * cur, prev).sum(1)  # (B, n, n)
-    sq = lagged(m, prev.pow(2).sum(1, keepdim=True))[:, 0]
-    own = (m * cur.pow(2)).flatten(1).sum(-1)[:, None, None]
-    lags = torch.arange(-reach, reach + 1, device=cur.device) % n
-    err = (own - 2 * cross + sq)[:, lags][:, :, lags]  # (B, 2r+1, 2r+1)
-    err = err / m.flatten(1).sum(-1).clamp(min=1.0)[:, None, None]
-    return (-err.flatten(1) / SHIFT_TEMPERATURE).softmax(-1) * (2 * reach + 1)
-
-
 def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mu, exp(logvar)) || N(0, I)), summed over the last dim."""
     return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)

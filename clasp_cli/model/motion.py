@@ -1,0 +1,72 @@
+"""What changes between consecutive frames, and what the model's losses and posterior read of
+it: the changed pixels, the reconstruction's weights on them, and the shift costs that say how
+the changed pixels moved."""
+
+from __future__ import annotations
+
+import torch
+
+
+def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """The N(x̂, I) negative log-likelihood of frames (B, N, 3, S, S): 0.5·Σ w·(x − x̂)² over a
+    frame's pixels and channels (w = 1, or per-pixel `weights` (B, N, 1, S, S) of mean 1), averaged
+    over frames (per-pixel means make the KL win and z collapse)."""
+    err = (x_hat - target).pow(2)
+    if weights is not None:
+        err = err * weights
+    return 0.5 * err.flatten(2).sum(-1).mean()
+
+
+# A pixel changes where some channel moves by more than this (on [0, 1]): above the noise of video
+# codecs, below the contrast of any agent against its floor.
+CHANGE = 0.05
+
+
+def changed_pixels(target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
+    """Where frames (..., 3, S, S) change between `source` and `target` (where the agent was, and
+    where it is), dilated by a pixel: 1 there, 0 elsewhere, (..., 1, S, S)."""
+    changed = ((target - source).abs().amax(dim=-3, keepdim=True) > CHANGE).to(target.dtype)
+    flat = changed.reshape(-1, 1, *changed.shape[-2:])
+    return torch.nn.functional.max_pool2d(flat, 3, 1, 1).view_as(changed)
+
+
+def motion_weights(target: torch.Tensor, source: torch.Tensor, lam: float) -> torch.Tensor:
+    """Per-pixel weights (B, N, 1, S, S) of mean 1 in each frame: 1 + λ where the pixel changes
+    between `source` and `target` (changed_pixels: to erase the agent where it was and draw it
+    where it is), 1 elsewhere."""
+    w = 1.0 + lam * changed_pixels(target, source)
+    return w / w.mean(dim=(-2, -1), keepdim=True)
+
+
+# Softmin temperature of the shift costs, in squared colour (on [0, 1]) per changed pixel. On
+# PushT's AV1 frames neighbouring shifts differ by ~0.01: at 0.05 the softmin is flat (the linear
+# R² of the move from its expected shift 0.01), at 0.003 it peaks (0.33; 0.001: 0.35).
+SHIFT_TEMPERATURE = 0.003
+
+
+def shift_costs(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int) -> torch.Tensor:
+    """How well each whole-pixel shift of `prev` explains the pixels of `cur` that changed: for
+    frames (B, 3, S, S) and their changed-pixel mask (B, 1, S, S), softmin over the (2r+1)² shifts
+    d = (dy, dx), |dy|, |dx| ≤ r, of the mean over changed pixels p of ‖cur(p) − prev(p − d)‖².
+    Returns (B, (2r+1)²), row-major from (−r, −r), scaled by 2r+1 so that a layer initialised for
+    its (2r+1)² inputs sees a peak at unit scale; uniform where nothing changed.
+
+    A small agent's move is then read off the pixels that show it, not learned through the decoder
+    that must first draw it (docs/pusht.md). The three sums of the squared difference are
+    correlations over lags ≤ r, taken by FFT over frames padded with r zeros."""
+    cur, prev = cur.float(), prev.float()  # no FFT in half precision
+    s = cur.shape[-1]
+    n = s + reach
+
+    def lagged(a: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Σ_p a(p)·x(p − d) for every lag d (negative lags wrapped to the end)."""
+        return torch.fft.irfft2(torch.fft.rfft2(a, s=(n, n)) * torch.fft.rfft2(x, s=(n, n)).conj(), s=(n, n))
+
+    m = changed.to(cur.dtype)
+    cross = lagged(m * cur, prev).sum(1)  # (B, n, n)
+    sq = lagged(m, prev.pow(2).sum(1, keepdim=True))[:, 0]
+    own = (m * cur.pow(2)).flatten(1).sum(-1)[:, None, None]
+    lags = torch.arange(-reach, reach + 1, device=cur.device) % n
+    err = (own - 2 * cross + sq)[:, lags][:, :, lags]  # (B, 2r+1, 2r+1)
+    err = err / m.flatten(1).sum(-1).clamp(min=1.0)[:, None, None]
+    return (-err.flatten(1) / SHIFT_TEMPERATURE).softmax(-1) * (2 * reach + 1)
