@@ -56,6 +56,13 @@ def test_the_ground_floor_imports_no_room() -> None:
         assert rooms <= set(GROUND), f"{name}.py imports {rooms - set(GROUND)}"
 
 
+def test_every_module_reads_in_a_sitting() -> None:
+    """No module but the CLI's option table grows past 400 lines: past that, a module holds two jobs."""
+    long = {str(p.relative_to(ROOT)): n for p in ROOT.rglob("*.py") if (n := len(p.read_text().splitlines())) > 400}
+    long.pop("cli.py", None)
+    assert not long, long
+
+
 def test_every_room_is_installed() -> None:
     """A package folder missing from pyproject's list installs without it (`pip install .`)."""
     tomllib = pytest.importorskip("tomllib")
