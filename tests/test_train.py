@@ -1,3 +1,4 @@
+import datetime
 import json
 import math
 import os
@@ -131,10 +132,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) -> None:
-    """Two ranks started as torchrun starts them (RANK, WORLD_SIZE and the rendezvous in the
-    environment; the launcher itself adds only a third torch import). Each trains 2 steps, then
-    resumes the run from its folder to 3 in the same process: a torch import a rank, not two."""
+def test_ddp_two_processes_on_gloo_and_resume(
+    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two ranks that find each other as torchrun's do (RANK, WORLD_SIZE and the rendezvous in the
+    environment): rank 1 a process of its own, rank 0 this one (one torch import fewer). Each
+    trains 2 steps, then resumes the run from its folder to 3 in the same process."""
     script = tmp_path / "ddp.py"
     script.write_text(
         "import sys\n"
@@ -148,28 +151,26 @@ def test_ddp_two_processes_on_gloo_and_resume(tiny_plain: Path, tmp_path: Path) 
         " show_progress=False, steps_override=steps)\n"
     )
     out = tmp_path / "ddp"
-    port = str(_free_port())
-    ranks = [
-        subprocess.Popen(
-            [sys.executable, str(script), str(tiny_plain), str(out)],
-            env={
-                **os.environ,
-                "OMP_NUM_THREADS": "1",
-                "RANK": str(r),
-                "LOCAL_RANK": str(r),
-                "WORLD_SIZE": "2",
-                "MASTER_ADDR": "127.0.0.1",
-                "MASTER_PORT": port,
-            },  # fmt: skip
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for r in range(2)
-    ]
-    for proc in ranks:
-        _, err = proc.communicate(timeout=300)
-        assert proc.returncode == 0, err[-2000:]
+    rendezvous = {"WORLD_SIZE": "2", "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_port())}
+    env = {**os.environ, **rendezvous, "OMP_NUM_THREADS": "1", "RANK": "1", "LOCAL_RANK": "1"}
+    rank1 = subprocess.Popen([sys.executable, str(script), str(tiny_plain), str(out)], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    for k, v in {**rendezvous, "RANK": "0", "LOCAL_RANK": "0"}.items():
+        monkeypatch.setenv(k, v)
+    try:
+        # train() joins a group already made; made here, with a timeout, so that a rank 1 that
+        # fails ends the test instead of leaving this one waiting
+        torch.distributed.init_process_group("gloo", timeout=datetime.timedelta(seconds=120))
+        for steps, resume in ((2, False), (3, True)):
+            cfg = TrainConfig(steps=steps, batch_size=2, log_every=1, eval_every=1000, sample_every=1000,
+                              checkpoint_every=1)  # fmt: skip
+            train(tiny_plain, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume, show_progress=False,
+                  steps_override=steps)  # fmt: skip
+    finally:
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+        _, err = rank1.communicate(timeout=300)
+    assert rank1.returncode == 0, err[-2000:]
     trainer = json.loads((out / "last" / "trainer.json").read_text())
     assert trainer["world"] == 2 and len(trainer["ranks"]) == 2
     assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG
