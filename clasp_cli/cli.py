@@ -490,6 +490,15 @@ def train_cmd(
             "explains the pixels that changed (default: on for video clasp did not draw).",
         ),
     ] = None,
+    shift_votes: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--shift-votes/--shift-costs",
+            help="With --posterior-shifts: each changed pixel votes for the shift that best explains its 3×3 "
+            "neighbourhood, and q(z) reads the votes, or it reads each shift's mean error over all changed "
+            "pixels (default: costs).",
+        ),
+    ] = None,
     posterior_unit: Annotated[
         Optional[bool],
         typer.Option(
@@ -608,7 +617,7 @@ def train_cmd(
         given={"skips": skips, "output": output, "round_masks": round_masks, "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
-               "posterior_unit": posterior_unit,
+               "shift_votes": shift_votes, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip

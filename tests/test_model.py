@@ -6,7 +6,15 @@ import torch
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.model.motion import SHIFT_TEMPERATURE, motion_weights, reconstruction, shift_costs
+from clasp_cli.model.motion import (
+    SHIFT_TEMPERATURE,
+    VOTE_TIE,
+    changed_pixels,
+    motion_weights,
+    reconstruction,
+    shift_costs,
+    shift_votes,
+)
 from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
@@ -366,6 +374,57 @@ def test_shift_costs_are_the_softmin_of_each_shifts_error_on_the_changed_pixels(
     assert torch.allclose(shift_costs(cur, prev, changed, r), expected, atol=1e-5)
     still = shift_costs(cur, prev, torch.zeros(b, 1, s, s), r)
     assert torch.allclose(still, torch.full_like(still, 1 / (2 * r + 1)))  # nothing changed: no shift preferred
+
+
+def test_shift_votes_count_each_changed_pixels_best_shift_of_its_neighbourhood() -> None:
+    torch.manual_seed(0)
+    b, s, r = 2, 10, 2
+    prev, cur = torch.rand(b, 3, s, s), torch.rand(b, 3, s, s)
+    changed = (torch.rand(b, 1, s, s) > 0.8).float()
+    padded = torch.nn.functional.pad(prev, (r, r, r, r), mode="replicate")  # the frame's edge replicated
+    shifts = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)]
+    expected = torch.zeros(b, len(shifts))
+    for f, y, x in changed[:, 0].nonzero().tolist():
+        err = []
+        for dy, dx in shifts:
+            near = [(y + oy, x + ox) for oy in (-1, 0, 1) for ox in (-1, 0, 1) if 0 <= y + oy < s and 0 <= x + ox < s]
+            err.append(
+                sum(float((cur[f, :, qy, qx] - padded[f, :, qy - dy + r, qx - dx + r]).pow(2).sum()) for qy, qx in near)
+            )
+        tied = torch.tensor(err) <= min(err) + VOTE_TIE  # shifts as good as the best share the vote
+        expected[f] += tied / tied.sum()
+    expected = expected / expected.sum(-1, keepdim=True) * (2 * r + 1)  # shift_costs' scale
+    torch.testing.assert_close(shift_votes(cur, prev, changed, r), expected)
+    still = shift_votes(cur, prev, torch.zeros(b, 1, s, s), r)
+    assert torch.allclose(still, torch.full_like(still, 1 / (2 * r + 1)))  # nothing changed: no shift preferred
+
+
+def test_shift_votes_keep_a_small_discs_move_where_a_larger_body_moves_otherwise() -> None:
+    """A 4-px disc pushes a textured 12-px block: the block's changed pixels outnumber the disc's, so
+    the frame-wide costs peak at the block's move alone; the votes keep a peak at the disc's as well."""
+    prev = torch.full((1, 3, 64, 64), 0.9)
+    block = 0.3 + 0.4 * torch.rand(3, 12, 12, generator=torch.Generator().manual_seed(0))  # a texture
+    cur = prev.clone()
+    prev[0, :, 30:42, 30:42] = block
+    cur[0, :, 31:43, 30:42] = block  # moved 1 down: nearly every pixel of it changes
+    prev[0, :, 24:28, 33:37] = torch.tensor([0.1, 0.1, 0.8])[:, None, None]  # the disc, above it
+    cur[0, :, 27:31, 35:39] = torch.tensor([0.1, 0.1, 0.8])[:, None, None]  # moved 3 down, 2 right
+    r = 8
+
+    def index(dy: int, dx: int) -> int:
+        return (dy + r) * (2 * r + 1) + dx + r
+
+    votes = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), r)[0]
+    costs = shift_costs(cur, prev, changed_pixels(cur, prev), r)[0]
+    top = set(votes.topk(2).indices.tolist())
+    assert top == {index(1, 0), index(3, 2)}
+    assert int(costs.argmax()) == index(1, 0) and costs[index(3, 2)] < 0.01 * costs.max()
+
+
+def test_shift_votes_need_the_posterior_to_read_shifts() -> None:
+    with pytest.raises(ValueError, match="shift_votes .* needs posterior_shifts"):
+        ModelConfig(**TINY, shift_votes=True).check()
+    assert ModelConfig(**TINY, posterior_shifts=True, shift_votes=True).check() is None
 
 
 def test_a_posterior_that_reads_shift_costs_finds_a_discs_move() -> None:

@@ -15,7 +15,7 @@ import torch
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
-from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs
+from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs, shift_votes
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -156,7 +156,11 @@ class CLASP(WorldModel):
         if self.cfg.posterior_shifts:
             with torch.no_grad():  # a function of the data alone
                 cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
-                costs = shift_costs(cur, prev, changed_pixels(cur, prev), self.cfg.kernel_size // 2)
+                reach = self.cfg.kernel_size // 2
+                if self.cfg.shift_votes:
+                    costs = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), reach)
+                else:
+                    costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 

@@ -93,6 +93,10 @@ class ModelConfig:
     # from a decoder that does not yet carry it (docs/pusht.md). With posterior_frames, beside the
     # pair encoder's features; without, in place of the encodings g: q(z) then reads motion only.
     posterior_shifts: bool = False
+    # With posterior_shifts: each changed pixel votes for the shift that best explains its 3×3
+    # neighbourhood (motion.shift_votes), and q(z) reads the votes, not each shift's mean error over
+    # all changed pixels. A count keeps a small agent's move where it pushes a larger body.
+    shift_votes: bool = False
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -168,6 +172,8 @@ class ModelConfig:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
+        if self.shift_votes and not self.posterior_shifts:
+            raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         for f in fields(self):
@@ -347,6 +353,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,
+        "shift_votes": model_cfg.shift_votes,
         "posterior_unit": latent or model_cfg.posterior_unit,
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,

@@ -1,6 +1,6 @@
 """What changes between consecutive frames, and what the model's losses and posterior read of
 it: the changed pixels, the reconstruction's weights on them, and the shift costs that say how
-the changed pixels moved."""
+the changed pixels moved, over the frame or pixel by pixel."""
 
 from __future__ import annotations
 
@@ -22,10 +22,12 @@ def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Ten
 CHANGE = 0.05
 
 
-def changed_pixels(target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
+def changed_pixels(target: torch.Tensor, source: torch.Tensor, dilate: bool = True) -> torch.Tensor:
     """Where frames (..., 3, S, S) change between `source` and `target` (where the agent was, and
-    where it is), dilated by a pixel: 1 there, 0 elsewhere, (..., 1, S, S)."""
+    where it is), dilated by a pixel unless `dilate` is False: 1 there, 0 elsewhere, (..., 1, S, S)."""
     changed = ((target - source).abs().amax(dim=-3, keepdim=True) > CHANGE).to(target.dtype)
+    if not dilate:
+        return changed
     flat = changed.reshape(-1, 1, *changed.shape[-2:])
     return torch.nn.functional.max_pool2d(flat, 3, 1, 1).view_as(changed)
 
@@ -70,3 +72,45 @@ def shift_costs(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, re
     err = (own - 2 * cross + sq)[:, lags][:, :, lags]  # (B, 2r+1, 2r+1)
     err = err / m.flatten(1).sum(-1).clamp(min=1.0)[:, None, None]
     return (-err.flatten(1) / SHIFT_TEMPERATURE).softmax(-1) * (2 * reach + 1)
+
+
+# Shifts that explain a 3×3 neighbourhood within this of the best share its pixel's vote: less than
+# the change threshold in every channel of every neighbour. A pixel of a plain floor, which many
+# shifts explain, then spreads its vote thin instead of giving all of it to the first of them.
+VOTE_TIE = 27 * CHANGE**2
+
+
+def shift_votes(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int) -> torch.Tensor:
+    """Each pixel of `cur` that changed votes for the whole-pixel shift d = (dy, dx), |dy|, |dx| ≤ r,
+    of `prev` that best explains its 3×3 neighbourhood: the d of least Σ ‖cur(q) − prev(q − d)‖²
+    over the neighbours q (the frame's edge replicated in `prev`, left out in `cur`), its vote shared
+    equally with the shifts within VOTE_TIE of that. For frames
+    (B, 3, S, S) and their undilated changed-pixel mask (B, 1, S, S), the share of a frame's votes
+    each shift takes, (B, (2r+1)²) in shift_costs' order and scale; uniform where nothing changed.
+
+    A count, where shift_costs is a mean: a small agent's pixels keep their own peak where it
+    pushes a larger body whose pixels move otherwise (docs/pusht.md). The costs are taken at the
+    changed pixels and their neighbours only (about 4% of a PushT frame's)."""
+    cur, prev = cur.float(), prev.float()
+    b, c, s, _ = cur.shape
+    n, sp = 2 * reach + 1, s + 2 * reach
+    votes = torch.zeros(b, n * n, device=cur.device)
+    near = torch.nn.functional.max_pool2d(changed.float(), 3, 1, 1)[:, 0].nonzero()  # (K', 3): frame, y, x
+    if len(near) == 0:
+        return torch.ones_like(votes) / n
+    k, y, x = near.unbind(1)
+    flat_cur = cur.permute(0, 2, 3, 1).reshape(-1, c)
+    flat_prev = torch.nn.functional.pad(prev, (reach,) * 4, mode="replicate").permute(0, 2, 3, 1).reshape(-1, c)
+    d = torch.arange(-reach, reach + 1, device=cur.device)
+    lag = ((reach - d)[:, None] * sp + (reach - d)[None, :]).flatten()  # prev(q − d) in the padded frame
+    moved = flat_prev[((k * sp + y) * sp + x)[:, None] + lag] - flat_cur[(k * s + y) * s + x][:, None]
+    cost = torch.cat([moved.pow_(2).sum(-1), torch.zeros(1, n * n, device=cur.device)])  # (K' + 1, n²)
+    index = torch.full((b, s + 2, s + 2), len(near), device=cur.device)  # a neighbour off the frame: the zero row
+    index[k, y + 1, x + 1] = torch.arange(len(near), device=cur.device)
+    pk, py, px = changed[:, 0].nonzero().unbind(1)
+    err = sum(cost[index[pk, py + oy, px + ox]] for oy in range(3) for ox in range(3))
+    best = (err <= err.amin(-1, keepdim=True) + VOTE_TIE).to(votes.dtype)
+    votes.index_add_(0, pk, best / best.sum(-1, keepdim=True))
+    total = votes.sum(-1, keepdim=True)
+    votes = torch.where(total > 0, votes / total.clamp(min=1), 1.0 / (n * n))
+    return votes * n
