@@ -55,7 +55,11 @@ def test_servo_executes_t_steps_and_writes_video_plan_and_json(
     assert doc["angles"][-1] == pytest.approx((40 + sum(doc["actions"])) % 360, abs=0.01)  # JSON rounds to 1e-3
     assert doc["goal_angle"] == pytest.approx(100.0, abs=1.0)
     assert doc["final_distance_deg"] == pytest.approx(angular_distance(doc["final_angle"], doc["goal_angle"]), abs=1e-3)
-    assert read_frames(out).shape == (4, 64, 64, 3)
+    video = read_frames(out)
+    assert video.shape == (4, 22 + 128, 260, 3)  # each frame beside the goal, at twice the size, labels above
+    assert (video[:, :22].min(axis=(1, 2, 3)) < 100).all()  # every frame labelled (black text on white)
+    goal_cell = video[:, 22:, 132:][:, ::2, ::2].astype(int)
+    assert np.abs(goal_cell - read_frames(goal_png)[0]).mean() < 8  # the goal on the right (mp4 is lossy)
     # one row per step (observation + horizon) at twice the size, under the column labels, over a caption
     shape = read_frames(plan).shape
     assert shape[1] == 22 + 3 * 128 + 20 and 3 * 128 < shape[2] < 3 * 128 + 170
