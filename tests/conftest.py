@@ -1,16 +1,23 @@
 """Shared fixtures: a tiny dataset rendered once per test session."""
 
+import functools
 import shutil
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+import typer.testing
 from typer.testing import CliRunner, Result
 
 from clasp_cli.cli import app
 from clasp_cli.data.generate import GenConfig, generate
 from clasp_cli.model.config import TrainConfig
+
+# typer's CliRunner builds the click command from the app on every invoke: ~60 ms, more than most
+# refusals take. The app does not change during a session (tests patch what its commands call,
+# never the commands), so it is built once.
+typer.testing._get_command = functools.cache(typer.testing._get_command)
 
 # The tests' models are tiny: one thread each, so that the suite does not spin-wait beside another job
 # (the product chooses its own thread counts by the size of the work: clasp_cli.device.threads).
