@@ -427,18 +427,22 @@ def test_shift_votes_need_the_posterior_to_read_shifts() -> None:
     assert ModelConfig(**TINY, posterior_shifts=True, shift_votes=True).check() is None
 
 
-def test_a_posterior_that_reads_shift_costs_finds_a_discs_move() -> None:
-    """q(z)'s shift input peaks at the move of a 4-px disc on a floor, from the two frames alone."""
+@pytest.mark.parametrize("votes", [False, True])
+def test_a_posterior_that_reads_shift_costs_finds_a_discs_move(votes: bool) -> None:
+    """q(z)'s shift input (costs or votes) peaks at the move of a 4-px disc on a floor, from the two
+    frames alone."""
     x = torch.ones(1, 2, 3, 64, 64)
     x[0, 0, :2, 20:24, 30:34] = 0.2
     x[0, 1, :2, 22:26, 33:37] = 0.2  # moved 2 down, 3 right
-    m = CLASP(ModelConfig(**TINY, output="carry", posterior_frames=True, posterior_shifts=True))
+    cfg = ModelConfig(**TINY, output="carry", posterior_frames=True, posterior_shifts=True, shift_votes=votes)
+    m = CLASP(cfg)
     seen = {}
     m.posterior.register_forward_pre_hook(lambda _, args: seen.setdefault("input", args[0]))
     m.eval().infer(x, m.encode(x)[0])
     costs = seen["input"][0, 0, TINY["g_dim"] :].view(17, 17)  # the default kernel's 17×17 shifts
     best = int(costs.argmax())
-    assert (best // 17 - 8, best % 17 - 8) == (2, 3) and costs.max() > 0.5 * 17
+    # the peak holds a third of the input or more (votes: the erased pixels spread theirs thin)
+    assert (best // 17 - 8, best % 17 - 8) == (2, 3) and costs.max() > 17 / 3
 
 
 def test_a_unit_posterior_starts_with_a_mean_at_its_inputs_scale_and_one_sigma_for_all() -> None:
