@@ -119,6 +119,7 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
+    "move_kernels": Limit(1, 64),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
     "seed": Limit(0, 2**32 - 1),
@@ -527,6 +528,14 @@ def train_cmd(
             "image; default: carry for video clasp did not draw).",
         ),
     ] = None,
+    move_kernels: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="N",
+            help="Moved or carried frames: kernels, each moving its own pixels by one whole-pixel shift "
+            "(default: 2; more for bodies that turn, whose pixels move apart).",
+        ),
+    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -588,7 +597,7 @@ def train_cmd(
             preset, model, objective, steps=steps, batch_size=batch_size, lr=lr, lr_drop_step=lr_drop_step,
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
-            threads=threads, precision=precision, compile=compile_step, image_size=size,
+            threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None
