@@ -1,6 +1,16 @@
 """Shared fixtures: a tiny dataset rendered once per test session."""
 
+# The imports below come after the thread counts, which must be set before numpy loads.
+# ruff: noqa: E402
 import functools
+import os
+
+# numpy's OpenBLAS (and OpenMP) start a thread per core that spin-waits between the tests' tiny
+# products; beside another job that spin took about 8 CPU-s of the suite. Set before numpy loads
+# (torch imports it), and inherited by the tests' subprocesses.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
 import shutil
 from dataclasses import replace
 from pathlib import Path
