@@ -532,8 +532,8 @@ def train_cmd(
         Optional[int],
         typer.Option(
             metavar="N",
-            help="Moved or carried frames: kernels, each moving its own pixels by one whole-pixel shift "
-            "(default: 2; more for bodies that turn, whose pixels move apart).",
+            help="Moved or carried frames: how many kernels move the previous frame's pixels, each by one "
+            "whole-pixel shift (default: 2).",
         ),
     ] = None,
     round_masks: Annotated[

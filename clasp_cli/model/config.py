@@ -95,7 +95,9 @@ class ModelConfig:
     posterior_shifts: bool = False
     # With posterior_shifts: each changed pixel votes for the shift that best explains its 3×3
     # neighbourhood (motion.shift_votes), and q(z) reads the votes, not each shift's mean error over
-    # all changed pixels. A count keeps a small agent's move where it pushes a larger body.
+    # all changed pixels. A count keeps a small agent's move where it pushes a larger body. Off: on
+    # PushT z read the move better with it, but the decoders carried the agent worse
+    # (docs/experiments.md).
     shift_votes: bool = False
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z

@@ -83,14 +83,14 @@ VOTE_TIE = 27 * CHANGE**2
 def shift_votes(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int) -> torch.Tensor:
     """Each pixel of `cur` that changed votes for the whole-pixel shift d = (dy, dx), |dy|, |dx| ≤ r,
     of `prev` that best explains its 3×3 neighbourhood: the d of least Σ ‖cur(q) − prev(q − d)‖²
-    over the neighbours q (the frame's edge replicated in `prev`, left out in `cur`), its vote shared
-    equally with the shifts within VOTE_TIE of that. For frames
-    (B, 3, S, S) and their undilated changed-pixel mask (B, 1, S, S), the share of a frame's votes
-    each shift takes, (B, (2r+1)²) in shift_costs' order and scale; uniform where nothing changed.
+    over the neighbours q (the frame's edge replicated in `prev`, left out in `cur`), its vote
+    shared equally with the shifts within VOTE_TIE of that. For frames (B, 3, S, S) and their
+    undilated changed-pixel mask (B, 1, S, S): the share of a frame's votes each shift takes,
+    (B, (2r+1)²) in shift_costs' order and scale; uniform where nothing changed.
 
     A count, where shift_costs is a mean: a small agent's pixels keep their own peak where it
-    pushes a larger body whose pixels move otherwise (docs/pusht.md). The costs are taken at the
-    changed pixels and their neighbours only (about 4% of a PushT frame's)."""
+    pushes a larger body whose pixels move otherwise (docs/experiments.md). The costs are taken at
+    the changed pixels and their neighbours only (about 4% of a PushT frame's)."""
     cur, prev = cur.float(), prev.float()
     b, c, s, _ = cur.shape
     n, sp = 2 * reach + 1, s + 2 * reach
