@@ -1,7 +1,7 @@
 """The one-degree-of-freedom reacher, simulated in pybullet and rendered with TinyRenderer.
 
-The arm pivots at the image centre and is seen from straight above. Angles follow DESIGN.md:
-degrees, counter-clockwise as displayed, 0° = pointing right. pybullet draws only the arm
+The arm pivots at the image centre and is seen from straight above. Angles are in degrees,
+counter-clockwise as displayed, 0° = pointing right, everywhere in clasp. pybullet draws only the arm
 (and its hub); the background is composited underneath with the renderer's segmentation mask,
 so that any static background (uniform, texture, photo) costs nothing extra to render.
 Anti-aliasing comes from rendering at `supersample`× the output size and area-averaging.
