@@ -11,7 +11,7 @@ import numpy as np
 
 from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
-from clasp_cli.media import fit_size, label_grid, letterbox, read_frames, write_image, write_video
+from clasp_cli.media import fit_size, label_grid, read_frames, write_image, write_video
 from clasp_cli.model.store import load_predictor
 from clasp_cli.perceive.dmc import read_joints
 from clasp_cli.perceive.dmc import to_px as dmc_px
@@ -36,11 +36,10 @@ def _what_ran(path: Path, out: Path, plot: Path | None, cost: str, cfg: CEMConfi
 def write_run(run: dict, goal: np.ndarray, out: Path, plot: Path | None) -> None:
     """The executed video, each frame beside the goal and labelled with its step, and with `plot`
     the figure of every replanned trajectory."""
-    frames = run["frames"]
-    goal_cell = goal if goal.shape == frames.shape[1:] else letterbox(goal, frames.shape[1])
+    frames = run["frames"]  # at the model's size, as the goal is
     n = len(frames) - 1
     gap = np.full((frames.shape[1], 2, 3), 255, np.uint8)  # a white line between the two
-    cells = [np.concatenate([f, gap, goal_cell], axis=1) for f in frames]
+    cells = [np.concatenate([f, gap, goal], axis=1) for f in frames]
     names = ["start", *(f"step {t}/{n}" for t in range(1, n + 1))]
     write_video(out, np.stack([label_grid(c, [], [name, "goal"], 2) for c, name in zip(cells, names, strict=True)]))
     if plot is not None:
