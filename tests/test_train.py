@@ -1,14 +1,13 @@
 import datetime
 import json
 import math
+import multiprocessing
 import os
 import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -132,45 +131,50 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+# Children forked from the test's process start with torch and clasp imported: a fresh interpreter
+# spent about 3 CPU-s on the imports (the first optimizer's torch._dynamo among them) before its
+# first step, most of these tests' time beside another job.
+FORK = multiprocessing.get_context("fork")
+
+
+def _forked(target: Callable[..., None], *args: object) -> multiprocessing.Process:
+    """`target(*args)` in a child process forked from this one."""
+    proc = FORK.Process(target=target, args=args, daemon=True)
+    proc.start()
+    return proc
+
+
+def _ddp_rank(data: Path, out: Path, env: dict[str, str]) -> None:
+    """One rank of the DDP test: 2 steps, then the run resumed to 3."""
+    os.environ.update(env)
+    for steps, resume in ((2, False), (3, True)):
+        cfg = TrainConfig(steps=steps, batch_size=2, log_every=1, eval_every=1000, sample_every=1000,
+                          checkpoint_every=1)  # fmt: skip
+        train(data, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume, show_progress=False,
+              steps_override=steps)  # fmt: skip
+
+
 def test_ddp_two_processes_on_gloo_and_resume(
     tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Two ranks that find each other as torchrun's do (RANK, WORLD_SIZE and the rendezvous in the
-    environment): rank 1 a process of its own, rank 0 this one (one torch import fewer). Each
-    trains 2 steps, then resumes the run from its folder to 3 in the same process."""
-    script = tmp_path / "ddp.py"
-    script.write_text(
-        "import sys\n"
-        "from pathlib import Path\n"
-        "from clasp_cli.model.config import ModelConfig, TrainConfig\n"
-        "from clasp_cli.train import train\n"
-        f"tiny = {TINY!r}\n"
-        "for steps, resume in ((2, False), (3, True)):\n"
-        "    train(Path(sys.argv[1]), Path(sys.argv[2]), ModelConfig(**tiny), TrainConfig(steps=steps, batch_size=2,"
-        " log_every=1, eval_every=1000, sample_every=1000, checkpoint_every=1), device='cpu', resume=resume,"
-        " show_progress=False, steps_override=steps)\n"
-    )
+    environment): rank 1 a process forked from this one, rank 0 this one. Each trains 2 steps, then
+    resumes the run from its folder to 3 in the same process."""
     out = tmp_path / "ddp"
     rendezvous = {"WORLD_SIZE": "2", "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_port())}
-    env = {**os.environ, **rendezvous, "OMP_NUM_THREADS": "1", "RANK": "1", "LOCAL_RANK": "1"}
-    rank1 = subprocess.Popen([sys.executable, str(script), str(tiny_plain), str(out)], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    rank1 = _forked(_ddp_rank, tiny_plain, out, {**rendezvous, "RANK": "1", "LOCAL_RANK": "1"})
     for k, v in {**rendezvous, "RANK": "0", "LOCAL_RANK": "0"}.items():
         monkeypatch.setenv(k, v)
     try:
         # train() joins a group already made; made here, with a timeout, so that a rank 1 that
         # fails ends the test instead of leaving this one waiting
         torch.distributed.init_process_group("gloo", timeout=datetime.timedelta(seconds=120))
-        for steps, resume in ((2, False), (3, True)):
-            cfg = TrainConfig(steps=steps, batch_size=2, log_every=1, eval_every=1000, sample_every=1000,
-                              checkpoint_every=1)  # fmt: skip
-            train(tiny_plain, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume, show_progress=False,
-                  steps_override=steps)  # fmt: skip
+        _ddp_rank(tiny_plain, out, {})
     finally:
         if torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
-        _, err = rank1.communicate(timeout=300)
-    assert rank1.returncode == 0, err[-2000:]
+        rank1.join(timeout=300)
+    assert rank1.exitcode == 0, "rank 1 failed: its traceback is in the captured stderr"
     trainer = json.loads((out / "last" / "trainer.json").read_text())
     assert trainer["world"] == 2 and len(trainer["ranks"]) == 2
     assert trainer["ranks"][0]["sampler"] != trainer["ranks"][1]["sampler"]  # each rank its own shard and RNG
@@ -223,39 +227,22 @@ def test_a_swap_cut_between_its_renames_is_recovered(tiny_plain: Path, tmp_path:
     assert sorted(p.name for p in run.iterdir() if p.name.startswith(".")) == [".last.tmp999"]
 
 
-TRAIN_SCRIPT = """
-import sys
-from pathlib import Path
-import torch
-from clasp_cli.errors import Interrupted
-from clasp_cli.model.config import ModelConfig, TrainConfig
-from clasp_cli.train import train
-torch.set_num_threads(1)
-data, out, steps, resume = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
-cfg = TrainConfig(steps=steps, batch_size=2, lr=1e-3, log_every=1, eval_every=10**6, sample_every=10**6,
-                  checkpoint_every=int(sys.argv[5]))
-try:
+def _train_until_killed(data: Path, out: Path, resume: bool) -> None:
+    """A long run with a checkpoint every step, started or resumed, for a test to kill."""
+    torch.set_num_threads(1)
+    cfg = tcfg(steps=100_000, checkpoint_every=1)
     train(None if resume else data, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume,
-          show_progress=False, steps_override=steps if resume else None)
-except Interrupted as e:
-    print(e.step)
-    sys.exit(128 + e.signum)
-"""
+          show_progress=False, steps_override=100_000 if resume else None)  # fmt: skip
 
 
-def _start(script: Path, data: Path, out: Path, steps: int, resume: bool, every: int) -> subprocess.Popen:
-    cmd = [sys.executable, str(script), str(data), str(out), str(steps), "1" if resume else "0", str(every)]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_for_steps(out: Path, n: int, proc: subprocess.Popen) -> None:
+def _wait_for_steps(out: Path, n: int, proc: multiprocessing.Process) -> None:
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
+    while time.monotonic() < deadline and proc.is_alive():
         log = out / "metrics.jsonl"
         if log.is_file() and len(log.read_text().splitlines()) >= n:
             return
         time.sleep(0.02)
-    raise AssertionError(f"training did not reach step {n}: {proc.communicate()[1][-2000:]}")
+    raise AssertionError(f"training did not reach step {n} (exit code {proc.exitcode}; its stderr is captured)")
 
 
 def _interrupt(data: Path, out: Path, sig: signal.Signals) -> int:
@@ -341,14 +328,12 @@ def test_the_command_line_says_where_it_saved_and_how_to_continue(tiny_plain: Pa
 def test_kill_9_at_any_moment_leaves_a_checkpoint_resume_reads(tiny_plain: Path, tmp_path: Path) -> None:
     from clasp_cli.files import recover_folder
 
-    script = tmp_path / "train.py"
-    script.write_text(f"TINY = {TINY!r}\n" + TRAIN_SCRIPT)
     out = tmp_path / "killed"
     for lines in (2, 5):  # killed twice, wherever it happens to be (a swap every step)
-        proc = _start(script, tiny_plain, out, 100_000, out.exists(), 1)
+        proc = _forked(_train_until_killed, tiny_plain, out, out.exists())
         _wait_for_steps(out, lines, proc)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=60)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join(timeout=60)
         recover_folder(out / "last")  # what resume does first
         load_model(out / "last")
     step = json.loads((out / "last" / "trainer.json").read_text())["step"]
