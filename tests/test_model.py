@@ -182,12 +182,13 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
 
 
 @pytest.mark.parametrize("kind", ["clasp", "supervised"])
-@pytest.mark.parametrize("output", ["draw", "move", "carry"])
+@pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-affine"])
 def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str) -> None:
     """The conditioning transitions are read once (Conditioning.state); every rollout from them
     must predict what unrolling the whole sequence would."""
     torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, kind=kind, output=output)).eval()
+    affine = output == "carry-affine"
+    m = CLASP(ModelConfig(**TINY, kind=kind, output="carry" if affine else output, affine_carry=affine)).eval()
     cond = frames(1, 3)
     z_cond = torch.randn(1, 2, 10)
     latents = torch.randn(4, 3, 10)
@@ -249,6 +250,34 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     assert float(out[10, 10]) == pytest.approx(0.5)  # the rest: the frame as it was
     decoded[:, 3] = -50.0  # nothing picked up: the previous frame as it was
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
+
+
+def test_an_affine_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move() -> None:
+    s = 32
+    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=s, carry=True, rounded=True, affine=True)
+    prev = torch.full((1, 3, s, s), 0.5)
+    prev[0, :, 16, 16:28] = 1.0  # a bright link from the frame's centre to the right
+    decoded = torch.zeros(1, 3 + 2, s, s)
+    decoded[:, :3] = 0.25  # the drawing: a darker floor
+    decoded[:, 3] = -50.0
+    decoded[:, 3, 16, 16:28] = 50.0  # pick the link up
+    decoded[:, 4] = -50.0  # draw over nothing
+    g = torch.randn(1, 8)
+    with torch.no_grad():
+        still = mover.eval()(decoded, g, prev)  # an untrained map: the identity, whatever g says
+    torch.testing.assert_close(still, prev.expand_as(still), atol=1e-5, rtol=0)
+    with torch.no_grad():
+        mover.head.weight.zero_()  # the output at q reads θ·q: θ a quarter turn, so the link turns up
+        mover.head.bias.copy_(torch.tensor([0.0, -1.0, 0.0, 1.0, 0.0, 0.0]) - mover.identity.flatten())
+        out = mover.eval()(decoded, g, prev)[0, 0]
+        soft = mover.train()(decoded, g, prev)[0, 0]
+    bright = sorted(map(tuple, (out > 0.9).nonzero().tolist()))
+    assert bright == [(y, 16) for y in range(4, 16)]  # all 12 pixels, standing straight up from the joint
+    assert float(out[16, 20:28].max()) == pytest.approx(0.25)  # where it was: drawn anew
+    assert float(out[28, 28]) == pytest.approx(0.5)  # the rest: the frame as it was
+    assert float((soft - out).abs().max()) < 0.6  # trained bilinearly, to the same place
+    with pytest.raises(ValueError, match="affine_carry .* needs output carry"):
+        ModelConfig(**TINY, affine_carry=True).check()
 
 
 def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:

@@ -116,6 +116,9 @@ class PixelMover(nn.Module):
     `whole`: each kernel moves by whole pixels (its largest tap, the softmax's gradient passed
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
     agent fades within a few frames (docs/pusht.md).
+    `affine` (with `carry`): each kernel is an affine map of the plane instead, read from g as the
+    offset from the identity, so that what turns about a joint is carried whole; its pixels are
+    sampled bilinearly, or at the nearest pixel when `rounded` and predicting.
     `rounded`: when predicting (not training), each mask says yes or no per pixel. Trained, a mask
     of 0.5 that carries half an agent and leaves half behind halves the error of an uncertain
     move; rolled out, such halves compound and the agent and the T dissolve into haze within a few
@@ -131,20 +134,27 @@ class PixelMover(nn.Module):
         whole: bool = True,
         carry: bool = False,
         rounded: bool = False,
+        affine: bool = False,
     ) -> None:
         super().__init__()
         self.kernels, self.size, self.whole, self.carry, self.rounded = kernels, size, whole, carry, rounded
-        self.head = nn.Linear(g_dim, 2 * kernels * size)
+        self.affine = affine
+        self.head = nn.Linear(g_dim, (6 if affine else 2 * size) * kernels)
+        if affine:  # every map starts as the identity, for every g: the previous frame as it was
+            nn.init.zeros_(self.head.weight)
+            nn.init.zeros_(self.head.bias)
+            self.register_buffer("identity", torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), persistent=False)
         if carry:  # the pick-up masks also read the previous frame's own pixels: an object's colour
             self.pick = nn.Conv2d(3, kernels, 3, 1, 1)
             nn.init.zeros_(self.pick.weight)
             nn.init.zeros_(self.pick.bias)
-        r, s = size // 2, image_size
-        band = torch.zeros(size, s, s)  # band[d, src, dst] = 1 where dst reads src at tap d
-        dst = torch.arange(s)
-        for d in range(size):
-            band[d, (dst + d - r).clamp(0, s - 1), dst] += 1.0
-        self.register_buffer("band", band, persistent=False)
+        if not affine:
+            r, s = size // 2, image_size
+            band = torch.zeros(size, s, s)  # band[d, src, dst] = 1 where dst reads src at tap d
+            dst = torch.arange(s)
+            for d in range(size):
+                band[d, (dst + d - r).clamp(0, s - 1), dst] += 1.0
+            self.register_buffer("band", band, persistent=False)
 
     @property
     def mask_bias(self) -> tuple[float, ...]:
@@ -158,13 +168,10 @@ class PixelMover(nn.Module):
         """The frame (B, 3, S, S): `decoded` (B, 3 + masks, S, S) the decoder's image and mask
         logits, g (B, g_dim) the step's state, prev (B, 3, S, S) the frame before."""
         b, _, s, _ = prev.shape
-        k, n = self.size, self.kernels
-        w = self.head(g).view(b * 2 * n, k).softmax(-1)
-        if self.whole:  # straight through: whole pixels moved, the softmax's gradient
-            w = F.one_hot(w.argmax(-1), k).to(w.dtype) + w - w.detach()
-        mx, my = (w @ self.band.view(k, s * s)).view(b, 2, n, 1, s, s).unbind(1)  # (B, n, 1, S, S)
+        n = self.kernels
         drawn = decoded[:, :3]
         if not self.carry:
+            mx, my = self._shifts(g, s)
             # out[i, j] = Σ_d wy[d]·Σ_e wx[e]·prev[i + d − r, j + e − r]: along x, then along y.
             moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
             layers = torch.cat([prev[:, None], moved, drawn[:, None]], dim=1)  # (B, n + 2, 3, S, S)
@@ -174,13 +181,36 @@ class PixelMover(nn.Module):
             return (masks[:, :, None] * layers).sum(1)  # masks (B, n + 2, 1, S, S)
         alpha = self._decided((decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid())[:, :, None]  # (B, n, 1, S, S)
         layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
-        moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
+        if self.affine:
+            moved = self._mapped(layers, g)
+        else:
+            mx, my = self._shifts(g, s)
+            moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
         kept = (1 - alpha).prod(1)  # what no kernel picked up stays; the rest is drawn anew
         out = kept * prev + (1 - kept) * drawn
         for i in range(n):
             out = moved[:, i, :3] + (1 - moved[:, i, 3:]) * out
         over = self._decided(decoded[:, 3 + n :].sigmoid())
         return over * drawn + (1 - over) * out
+
+    def _shifts(self, g: torch.Tensor, s: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each kernel's horizontal and vertical pass as banded matrices, (B, n, 1, S, S) each."""
+        k, n = self.size, self.kernels
+        w = self.head(g).view(-1, k).softmax(-1)  # (B·2·n, k)
+        if self.whole:  # straight through: whole pixels moved, the softmax's gradient
+            w = F.one_hot(w.argmax(-1), k).to(w.dtype) + w - w.detach()
+        mx, my = (w @ self.band.view(k, s * s)).view(-1, 2, n, 1, s, s).unbind(1)
+        return mx, my
+
+    def _mapped(self, layers: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """`layers` (B, n, C, S, S) each carried by its kernel's affine map: the output at q is
+        the layer at θ·q (normalised coordinates; what lands outside the frame is empty)."""
+        b, n, c, s, _ = layers.shape
+        theta = self.identity + self.head(g).view(b * n, 2, 3)
+        grid = F.affine_grid(theta, [b * n, c, s, s], align_corners=False)
+        mode = "nearest" if self.rounded and not self.training else "bilinear"
+        flat = layers.reshape(b * n, c, s, s)
+        return F.grid_sample(flat, grid, mode=mode, padding_mode="zeros", align_corners=False).view(b, n, c, s, s)
 
     def _decided(self, mask: torch.Tensor) -> torch.Tensor:
         """A sigmoid mask as it is, or rounded to 0 or 1 (`rounded`, when predicting)."""
