@@ -536,12 +536,12 @@ def train_cmd(
             "whole-pixel shift (default: 2).",
         ),
     ] = None,
-    affine_carry: Annotated[
+    rigid_carry: Annotated[
         Optional[bool],
         typer.Option(
-            "--affine-carry/--shift-carry",
-            help="Carried frames: each kernel carries what it picks up by an affine map (a turn about a "
-            "joint, a shift) instead of a whole-pixel shift (default: shifts).",
+            "--rigid-carry/--shift-carry",
+            help="Carried frames: each kernel carries what it picks up by a turn and a shift, so that a "
+            "link turning about its joint moves whole, instead of by a whole-pixel shift (default: shifts).",
         ),
     ] = None,
     round_masks: Annotated[
@@ -631,7 +631,7 @@ def train_cmd(
     result = train(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
-        given={"skips": skips, "output": output, "round_masks": round_masks, "affine_carry": affine_carry,
+        given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,

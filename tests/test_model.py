@@ -182,13 +182,13 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
 
 
 @pytest.mark.parametrize("kind", ["clasp", "supervised"])
-@pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-affine"])
+@pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-rigid"])
 def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str) -> None:
     """The conditioning transitions are read once (Conditioning.state); every rollout from them
     must predict what unrolling the whole sequence would."""
     torch.manual_seed(0)
-    affine = output == "carry-affine"
-    m = CLASP(ModelConfig(**TINY, kind=kind, output="carry" if affine else output, affine_carry=affine)).eval()
+    rigid = output == "carry-rigid"
+    m = CLASP(ModelConfig(**TINY, kind=kind, output="carry" if rigid else output, rigid_carry=rigid)).eval()
     cond = frames(1, 3)
     z_cond = torch.randn(1, 2, 10)
     latents = torch.randn(4, 3, 10)
@@ -252,9 +252,9 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
-def test_an_affine_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move() -> None:
+def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move() -> None:
     s = 32
-    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=s, carry=True, rounded=True, affine=True)
+    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=s, carry=True, rounded=True, rigid=True)
     prev = torch.full((1, 3, s, s), 0.5)
     prev[0, :, 16, 16:28] = 1.0  # a bright link from the frame's centre to the right
     decoded = torch.zeros(1, 3 + 2, s, s)
@@ -264,11 +264,11 @@ def test_an_affine_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_mov
     decoded[:, 4] = -50.0  # draw over nothing
     g = torch.randn(1, 8)
     with torch.no_grad():
-        still = mover.eval()(decoded, g, prev)  # an untrained map: the identity, whatever g says
+        still = mover.eval()(decoded, g, prev)  # untrained: no motion, whatever g says
     torch.testing.assert_close(still, prev.expand_as(still), atol=1e-5, rtol=0)
     with torch.no_grad():
-        mover.head.weight.zero_()  # the output at q reads θ·q: θ a quarter turn, so the link turns up
-        mover.head.bias.copy_(torch.tensor([0.0, -1.0, 0.0, 1.0, 0.0, 0.0]) - mover.identity.flatten())
+        mover.head.weight.zero_()  # the output at q reads R(a)·q: a quarter turn, so the link turns up
+        mover.head.bias.copy_(torch.tensor([math.pi / 2, 0.0, 0.0]))
         out = mover.eval()(decoded, g, prev)[0, 0]
         soft = mover.train()(decoded, g, prev)[0, 0]
     bright = sorted(map(tuple, (out > 0.9).nonzero().tolist()))
@@ -276,8 +276,8 @@ def test_an_affine_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_mov
     assert float(out[16, 20:28].max()) == pytest.approx(0.25)  # where it was: drawn anew
     assert float(out[28, 28]) == pytest.approx(0.5)  # the rest: the frame as it was
     assert float((soft - out).abs().max()) < 0.6  # trained bilinearly, to the same place
-    with pytest.raises(ValueError, match="affine_carry .* needs output carry"):
-        ModelConfig(**TINY, affine_carry=True).check()
+    with pytest.raises(ValueError, match="rigid_carry .* needs output carry"):
+        ModelConfig(**TINY, rigid_carry=True).check()
 
 
 def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:

@@ -60,7 +60,7 @@ class CLASP(WorldModel):
                 cfg.whole_pixel_moves,
                 carry=cfg.output == "carry",
                 rounded=cfg.round_masks,
-                affine=cfg.affine_carry,
+                rigid=cfg.rigid_carry,
             )
             if self.moves
             else None

@@ -79,10 +79,10 @@ class ModelConfig:
     move_kernels: int = 2
     kernel_size: int = 17
     whole_pixel_moves: bool = True  # moves by whole pixels: sub-pixel blends blur an agent away
-    # Carried frames: each kernel is an affine map of the plane (a turn, a shift, a stretch; Finn et
+    # Carried frames: each kernel is a rigid motion of the plane (a turn and a shift, after Finn et
     # al.'s STP) instead of a whole-pixel shift, so that a link turning about its joint is carried
     # in one piece; sampled bilinearly in training, at the nearest pixel when the masks are rounded.
-    affine_carry: bool = False
+    rigid_carry: bool = False
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
@@ -178,8 +178,8 @@ class ModelConfig:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
-        if self.affine_carry and self.output != "carry":
-            raise ValueError(f"affine_carry is how carried frames move: it needs output carry, got {self.output!r}")
+        if self.rigid_carry and self.output != "carry":
+            raise ValueError(f"rigid_carry is how carried frames move: it needs output carry, got {self.output!r}")
         if self.shift_votes and not self.posterior_shifts:
             raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
         if self.comp_len < 2:
@@ -358,7 +358,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "skips": model_cfg.skips or variant in TEXTURED,
         "output": "carry" if undrawn else model_cfg.output,
         "round_masks": undrawn or model_cfg.round_masks,
-        "affine_carry": model_cfg.affine_carry,
+        "rigid_carry": model_cfg.rigid_carry,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,

@@ -116,9 +116,11 @@ class PixelMover(nn.Module):
     `whole`: each kernel moves by whole pixels (its largest tap, the softmax's gradient passed
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
     agent fades within a few frames (docs/pusht.md).
-    `affine` (with `carry`): each kernel is an affine map of the plane instead, read from g as the
-    offset from the identity, so that what turns about a joint is carried whole; its pixels are
-    sampled bilinearly, or at the nearest pixel when `rounded` and predicting.
+    `rigid` (with `carry`): each kernel is a rigid motion of the plane instead, a turn and a shift
+    read from g (zero at first: the identity), so that what turns about a joint is carried whole;
+    its pixels are sampled bilinearly, or at the nearest pixel when `rounded` and predicting. Not
+    any affine map: one that shrinks hedges an uncertain turn, and a thin link shrunk and sampled at
+    the nearest pixels falls into dots (docs/dmc.md).
     `rounded`: when predicting (not training), each mask says yes or no per pixel. Trained, a mask
     of 0.5 that carries half an agent and leaves half behind halves the error of an uncertain
     move; rolled out, such halves compound and the agent and the T dissolve into haze within a few
@@ -134,21 +136,20 @@ class PixelMover(nn.Module):
         whole: bool = True,
         carry: bool = False,
         rounded: bool = False,
-        affine: bool = False,
+        rigid: bool = False,
     ) -> None:
         super().__init__()
         self.kernels, self.size, self.whole, self.carry, self.rounded = kernels, size, whole, carry, rounded
-        self.affine = affine
-        self.head = nn.Linear(g_dim, (6 if affine else 2 * size) * kernels)
-        if affine:  # every map starts as the identity, for every g: the previous frame as it was
+        self.rigid = rigid
+        self.head = nn.Linear(g_dim, (3 if rigid else 2 * size) * kernels)
+        if rigid:  # every motion starts as none, for every g: the previous frame as it was
             nn.init.zeros_(self.head.weight)
             nn.init.zeros_(self.head.bias)
-            self.register_buffer("identity", torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), persistent=False)
         if carry:  # the pick-up masks also read the previous frame's own pixels: an object's colour
             self.pick = nn.Conv2d(3, kernels, 3, 1, 1)
             nn.init.zeros_(self.pick.weight)
             nn.init.zeros_(self.pick.bias)
-        if not affine:
+        if not rigid:
             r, s = size // 2, image_size
             band = torch.zeros(size, s, s)  # band[d, src, dst] = 1 where dst reads src at tap d
             dst = torch.arange(s)
@@ -181,8 +182,8 @@ class PixelMover(nn.Module):
             return (masks[:, :, None] * layers).sum(1)  # masks (B, n + 2, 1, S, S)
         alpha = self._decided((decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid())[:, :, None]  # (B, n, 1, S, S)
         layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
-        if self.affine:
-            moved = self._mapped(layers, g)
+        if self.rigid:
+            moved = self._turned(layers, g)
         else:
             mx, my = self._shifts(g, s)
             moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
@@ -202,11 +203,14 @@ class PixelMover(nn.Module):
         mx, my = (w @ self.band.view(k, s * s)).view(-1, 2, n, 1, s, s).unbind(1)
         return mx, my
 
-    def _mapped(self, layers: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        """`layers` (B, n, C, S, S) each carried by its kernel's affine map: the output at q is
-        the layer at θ·q (normalised coordinates; what lands outside the frame is empty)."""
+    def _turned(self, layers: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """`layers` (B, n, C, S, S) each carried by its kernel's rigid motion: the output at q is
+        the layer at R(a)·q + t, for the turn a and shift t read from g (normalised coordinates, the
+        frame's centre at 0; what comes from outside the frame is empty)."""
         b, n, c, s, _ = layers.shape
-        theta = self.identity + self.head(g).view(b * n, 2, 3)
+        a, tx, ty = self.head(g).view(b * n, 3).unbind(-1)
+        cos, sin = a.cos(), a.sin()
+        theta = torch.stack([cos, -sin, tx, sin, cos, ty], dim=-1).view(b * n, 2, 3)
         grid = F.affine_grid(theta, [b * n, c, s, s], align_corners=False)
         mode = "nearest" if self.rounded and not self.training else "bilinear"
         flat = layers.reshape(b * n, c, s, s)
