@@ -1,0 +1,54 @@
+"""Whether a latent dmc reacher model carries the arm when z is its own clip's.
+
+python benchmarks/dmc_own_latents.py --data DIR --checkpoint RUN/last ... [--clips 100]
+
+Each test clip's posterior means drive a rollout from the clip's first 5 frames: the best a
+transplant can do, since a donor's z can say no more. Prints JSON per checkpoint: the share of
+predicted frames in which the ruler sees the arm, and the fingertip error against the recorded one
+(a frame with no arm counts as the arm left where it was) beside the start state's, in px of the
+model's frames.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from clasp_cli.eval.dmc_tables import open_dmc
+from clasp_cli.model.checkpoint import load_model
+from clasp_cli.model.inference import transplant
+from clasp_cli.perceive.dmc import read_joints
+
+COND, FUTURE = 5, 10
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--checkpoint", type=Path, action="append", required=True)
+    ap.add_argument("--clips", type=int, default=100)
+    args = ap.parse_args()
+    torch.set_num_threads(1)  # beside the trainings it looks at
+    result = {}
+    for path in args.checkpoint:
+        model = load_model(path)[0].eval()
+        _, clips = open_dmc(args.data, model.cfg.image_size, args.clips)
+        frames = clips.frames[:, : COND + FUTURE]
+        pred = transplant(model, frames[:, COND - 1 :], frames[:, :COND])
+        joints = read_joints(pred.reshape(-1, *pred.shape[2:])).reshape(*pred.shape[:2], 2)
+        true = clips.tip_px(clips.state[:, COND : COND + FUTURE, :2])
+        start = np.linalg.norm(clips.tip_px(clips.state[:, COND - 1 : COND, :2]) - true, axis=-1)
+        found = np.isfinite(joints[..., 0])
+        err = np.where(found, np.linalg.norm(clips.tip_px(joints) - true, axis=-1), start)
+        result[str(path)] = {
+            "arm_found": round(float(found.mean()), 4),
+            "fingertip_error_px": round(float(err.mean()), 3),
+            "start_state_px": round(float(start.mean()), 3),
+        }
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
