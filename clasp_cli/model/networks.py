@@ -119,8 +119,7 @@ class PixelMover(nn.Module):
     `rigid` (with `carry`): each kernel is a rigid motion of the plane instead, a turn and a shift
     read from g (zero at first: the identity), so that what turns about a joint is carried whole;
     its pixels are sampled bilinearly, or at the nearest pixel when `rounded` and predicting. Not
-    any affine map: one that shrinks hedges an uncertain turn, and a thin link shrunk and sampled at
-    the nearest pixels falls into dots (docs/dmc.md).
+    any affine map: that may also shrink or shear a body, which a rigid link never does.
     `rounded`: when predicting (not training), each mask says yes or no per pixel. Trained, a mask
     of 0.5 that carries half an agent and leaves half behind halves the error of an uncertain
     move; rolled out, such halves compound and the agent and the T dissolve into haze within a few
