@@ -228,8 +228,8 @@ def test_a_swap_cut_between_its_renames_is_recovered(tiny_plain: Path, tmp_path:
 
 
 def _train_until_killed(data: Path, out: Path, resume: bool) -> None:
-    """A long run with a checkpoint every step, started or resumed, for a test to kill."""
-    torch.set_num_threads(1)
+    """A long run with a checkpoint every step, started or resumed, for a test to kill (one thread,
+    as forked from conftest's)."""
     cfg = tcfg(steps=100_000, checkpoint_every=1)
     train(None if resume else data, out, ModelConfig(**TINY), cfg, device="cpu", resume=resume,
           show_progress=False, steps_override=100_000 if resume else None)  # fmt: skip
