@@ -500,6 +500,14 @@ def train_cmd(
             "pixels (default: costs).",
         ),
     ] = None,
+    vote_weights: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--vote-weights/--no-vote-weights",
+            help="With --shift-votes: each changed pixel's vote counts by a weight q(z) learns from its colour "
+            "in the two frames, so that the pixels whose motion the reconstruction needs count most (default: off).",
+        ),
+    ] = None,
     posterior_unit: Annotated[
         Optional[bool],
         typer.Option(
@@ -635,7 +643,7 @@ def train_cmd(
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
-               "shift_votes": shift_votes, "posterior_unit": posterior_unit,
+               "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip

@@ -71,6 +71,22 @@ def test_it_is_deterministic_per_seed_and_the_reader_takes_the_torques(dmc: Path
     assert d["labels"] == "action" and d["action_dim"] == 2 and d["fps"] == 10
 
 
+def test_lerobot_reads_it_when_it_is_installed(dmc: Path) -> None:
+    """Checked against the real lerobot where it is installed (never a dependency of clasp): its
+    reader gives the torques, the state and the very pixels clasp's own reader decodes."""
+    pytest.importorskip("lerobot")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from clasp_cli.data.lerobot import lerobot_source
+
+    ds = LeRobotDataset("local/dmc", root=dmc, video_backend="pyav")
+    item = ds[0]
+    assert len(ds) == 5 * 25 and item["action"].shape == (2,) and item["observation.state"].shape == (4,)
+    _, frames = next(iter(lerobot_source(dmc).decode(64)))
+    theirs = (item["observation.image"].numpy().transpose(1, 2, 0) * 255).round()
+    assert np.abs(theirs - frames[0]).max() <= 1.0
+
+
 def test_the_ruler_reads_the_joints_and_sees_no_arm_where_there_is_none() -> None:
     rng = np.random.default_rng(0)
     frames, angles = [], []

@@ -450,6 +450,39 @@ def test_shift_votes_keep_a_small_discs_move_where_a_larger_body_moves_otherwise
     assert int(costs.argmax()) == index(1, 0) and costs[index(3, 2)] < 0.01 * costs.max()
 
 
+def test_weighted_votes_count_each_pixel_by_its_weight() -> None:
+    """Weights of one change nothing; a block's pixels weighed near zero leave only the disc's move;
+    the gradient reaches the weights."""
+    torch.manual_seed(0)
+    prev = torch.full((1, 3, 32, 32), 0.9)
+    cur = prev.clone()
+    prev[0, :, 10:20, 10:20] = 0.5
+    cur[0, :, 11:21, 10:20] = 0.5  # the block, moved 1 down
+    prev[0, :, 4:7, 12:15] = torch.tensor([0.1, 0.1, 0.8])[:, None, None]
+    cur[0, :, 6:9, 13:16] = torch.tensor([0.1, 0.1, 0.8])[:, None, None]  # the disc, 2 down and 1 right
+    changed, r = changed_pixels(cur, prev, dilate=False), 4
+    plain = shift_votes(cur, prev, changed, r)
+    torch.testing.assert_close(shift_votes(cur, prev, changed, r, torch.ones(1, 1, 32, 32)), plain)
+    blue = (cur[:, 2:] - cur[:, :1] > 0.5).float()  # the disc where it is now
+    weights = (1e-6 + blue).requires_grad_()
+    votes = shift_votes(cur, prev, changed, r, weights)[0]
+    assert int(votes.argmax()) == (2 + r) * (2 * r + 1) + 1 + r and votes.max() > 0.9 * (2 * r + 1)
+    votes[(1 + r) * (2 * r + 1) + r].backward()  # the block's shift
+    assert weights.grad.abs().sum() > 0
+
+
+def test_vote_weights_start_at_one_and_learn_in_training() -> None:
+    torch.manual_seed(0)
+    cfg = ModelConfig(**TINY, output="carry", posterior_shifts=True, shift_votes=True, vote_weights=True)
+    m = CLASP(cfg)
+    x = torch.rand(2, cfg.seq_len, 3, 64, 64)
+    assert torch.all(m.vote_weigher(torch.cat([x[:, 1], x[:, 0]], 1)) == 0)  # exp(0): every vote counts 1
+    m.loss(x)[0].backward()
+    assert m.vote_weigher[-1].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="vote_weights .* needs shift_votes"):
+        ModelConfig(**TINY, posterior_shifts=True, vote_weights=True).check()
+
+
 def test_shift_votes_need_the_posterior_to_read_shifts() -> None:
     with pytest.raises(ValueError, match="shift_votes .* needs posterior_shifts"):
         ModelConfig(**TINY, shift_votes=True).check()

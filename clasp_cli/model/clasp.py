@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
+from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
@@ -78,6 +79,10 @@ class CLASP(WorldModel):
             reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
+            if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
+                self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
+                nn.init.zeros_(self.vote_weigher[-1].weight)
+                nn.init.zeros_(self.vote_weigher[-1].bias)
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
         if cfg.composable and not cfg.supervised:
@@ -155,13 +160,16 @@ class CLASP(WorldModel):
         elif not self.cfg.posterior_shifts:
             feats.append(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
         if self.cfg.posterior_shifts:
-            with torch.no_grad():  # a function of the data alone
-                cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
-                reach = self.cfg.kernel_size // 2
-                if self.cfg.shift_votes:
-                    costs = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), reach)
-                else:
-                    costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
+            cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
+            reach = self.cfg.kernel_size // 2
+            weights = None
+            if self.cfg.vote_weights:
+                weights = self.vote_weigher(torch.cat([cur, prev], dim=1).float()).clamp(-10, 10).exp()
+            # the frames need no gradient, so neither do the costs: only the weights learn
+            if self.cfg.shift_votes:
+                costs = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), reach, weights)
+            else:
+                costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 

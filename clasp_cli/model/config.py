@@ -103,6 +103,10 @@ class ModelConfig:
     # PushT z read the move better with it, but the decoders carried the agent worse
     # (docs/experiments.md).
     shift_votes: bool = False
+    # With shift_votes: each changed pixel's vote counts by a weight that q(z) learns from its colour
+    # in the two frames (a per-pixel MLP, every weight 1 at first), so that the moves of the pixels
+    # that matter to the reconstruction, a small agent's, outweigh those of what it pushes.
+    vote_weights: bool = False
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -182,6 +186,8 @@ class ModelConfig:
             raise ValueError(f"rigid_carry is how carried frames move: it needs output carry, got {self.output!r}")
         if self.shift_votes and not self.posterior_shifts:
             raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
+        if self.vote_weights and not self.shift_votes:
+            raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         for f in fields(self):
@@ -363,6 +369,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,
         "shift_votes": model_cfg.shift_votes,
+        "vote_weights": model_cfg.vote_weights,
         "posterior_unit": latent or model_cfg.posterior_unit,
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,

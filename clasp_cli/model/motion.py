@@ -80,7 +80,9 @@ def shift_costs(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, re
 VOTE_TIE = 27 * CHANGE**2
 
 
-def shift_votes(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int) -> torch.Tensor:
+def shift_votes(
+    cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, reach: int, weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """Each pixel of `cur` that changed votes for the whole-pixel shift d = (dy, dx), |dy|, |dx| ≤ r,
     of `prev` that best explains its 3×3 neighbourhood: the d of least Σ ‖cur(q) − prev(q − d)‖²
     over the neighbours q (the frame's edge replicated in `prev`, left out in `cur`), its vote
@@ -90,7 +92,11 @@ def shift_votes(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, re
 
     A count, where shift_costs is a mean: a small agent's pixels keep their own peak where it
     pushes a larger body whose pixels move otherwise (docs/experiments.md). The costs are taken at
-    the changed pixels and their neighbours only (about 4% of a PushT frame's)."""
+    the changed pixels and their neighbours only (about 4% of a PushT frame's).
+
+    `weights` (B, 1, S, S), positive: each pixel's vote counts by its weight, and the shares are of
+    the frame's total weight. The gradient reaches the weights (not the costs, a function of the
+    data), so that what q(z) learns to weigh is which changed pixels' motion matters."""
     cur, prev = cur.float(), prev.float()
     b, c, s, _ = cur.shape
     n, sp = 2 * reach + 1, s + 2 * reach
@@ -110,7 +116,13 @@ def shift_votes(cur: torch.Tensor, prev: torch.Tensor, changed: torch.Tensor, re
     pk, py, px = changed[:, 0].nonzero().unbind(1)
     err = sum(cost[index[pk, py + oy, px + ox]] for oy in range(3) for ox in range(3))
     best = (err <= err.amin(-1, keepdim=True) + VOTE_TIE).to(votes.dtype)
-    votes.index_add_(0, pk, best / best.sum(-1, keepdim=True))
+    share = best / best.sum(-1, keepdim=True)
+    if weights is not None:
+        w = weights[pk, 0, py, px].float()[:, None]
+        total = torch.zeros(b, 1, device=cur.device).index_add(0, pk, w)
+        votes = votes.index_add(0, pk, w * share)
+        return torch.where(total > 0, votes / total.clamp(min=1e-12), 1.0 / (n * n)) * n
+    votes.index_add_(0, pk, share)
     total = votes.sum(-1, keepdim=True)
     votes = torch.where(total > 0, votes / total.clamp(min=1), 1.0 / (n * n))
     return votes * n
