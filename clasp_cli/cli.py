@@ -73,7 +73,7 @@ class Limit:
 
 # The string choices, as types typer checks (a test holds them to the library's own lists).
 GenDatasetChoice = Literal["reacher", "pusht", "dmc", "bair"]
-DMCTaskChoice = Literal["reacher-easy"]
+DMCTaskChoice = Literal["reacher-easy", "finger-turn_easy"]
 VariantChoice = Literal["plain", "backgrounds", "agents"]
 CodecChoice = Literal["av1", "h264"]
 TrainDatasetChoice = Literal["reacher", "bair", "lerobot", "videos"]
@@ -247,7 +247,10 @@ Force = Annotated[
     bool, typer.Option("--force", help="Replace output files that exist (never inputs or packaged files).")
 ]
 Seed = Annotated[int, typer.Option(metavar="N", help="Random seed.")]
-Task = Annotated[DMCTaskChoice, typer.Option(metavar="reacher-easy", help="dmc: the suite's task.")]
+Task = Annotated[
+    DMCTaskChoice,
+    typer.Option(metavar="reacher-easy|finger-turn_easy", help="dmc: the suite's task (servo: reacher-easy)."),
+]
 Checkpoints = Annotated[
     Optional[list[str]],
     typer.Option(
@@ -282,11 +285,13 @@ def gen_data(
     ] = "reacher",
     task: Task = "reacher-easy",
     action_repeat: Annotated[
-        int,
+        Optional[int],
         typer.Option(
-            metavar="K", help="dmc: control steps (20 ms) each frame holds its action for (default 5: 10 fps)."
+            metavar="K",
+            help="dmc: control steps (20 ms) each frame holds its action for (default: the task's; reacher-easy 5, "
+            "10 fps; finger-turn_easy 2, 25 fps).",
         ),
-    ] = 5,
+    ] = None,
     variant: Annotated[
         VariantChoice, typer.Option(metavar="plain|backgrounds|agents", help="The reacher's variant.")
     ] = "plain",
@@ -957,6 +962,8 @@ def servo_cmd(
     cfg = CEMConfig(steps, horizon or steps, samples, elites, iterations, shrink, init, project, seed)
     if env != "dmc" and ctx.get_parameter_source("task").name == "COMMANDLINE":
         raise ClaspError("--task is DeepMind Control's (--dataset dmc)")
+    if task != "reacher-easy":  # the ruler that reads a goal and a plan's frames is the reacher's
+        raise ClaspError(f"servo --dataset dmc plans in reacher-easy only; {task} has no ruler yet")
     if env in ("pusht", "dmc"):
         _servo_world(env, task, goal, start, start_angle, background, checkpoint, out, plot, episodes, cfg, cost,
                      device, json_out, control_steps is None, horizon is None)  # fmt: skip

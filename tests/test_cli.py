@@ -187,6 +187,7 @@ def test_the_clis_choices_are_the_librarys() -> None:
     from clasp_cli.model.config import MODEL_KINDS, OBJECTIVES, OUTPUTS, PRESETS
     from clasp_cli.model.inference import READINGS
     from clasp_cli.perceive.reacher import METHODS
+    from clasp_cli.sim.dmc import TASKS
 
     pairs = [
         (cli.VariantChoice, VARIANTS),
@@ -198,6 +199,7 @@ def test_the_clis_choices_are_the_librarys() -> None:
         (cli.PrecisionChoice, PRECISIONS),
         (cli.ReadingChoice, READINGS),
         (cli.MethodChoice, METHODS),
+        (cli.DMCTaskChoice, tuple(TASKS)),
     ]
     for choice, library in pairs:
         assert set(get_args(choice)) == set(library), (choice, library)

@@ -71,6 +71,31 @@ def test_it_is_deterministic_per_seed_and_the_reader_takes_the_torques(dmc: Path
     assert d["labels"] == "action" and d["action_dim"] == 2 and d["fps"] == 10
 
 
+def test_finger_turn_easy_is_written_with_its_three_joints_and_the_spinners_motion(tmp_path: Path) -> None:
+    from dm_control import suite
+
+    _world(8).close()
+    out = tmp_path / "finger"
+    res = run("gen-data", "--dataset", "dmc", "--task", "finger-turn_easy", "--out", out, "--train", 2, "--test", 1,
+              "--seq-len", 8, "--workers", 1, "--codec", "h264")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    info = json.loads((out / "meta/info.json").read_text())
+    f = info["features"]
+    assert f["observation.state"]["shape"] == [6] and f["action"]["shape"] == [2] and info["fps"] == 25
+    assert f["observation.environment_state"]["names"] == ["target_x", "target_z"]
+    made = json.loads((out / "synthetic.json").read_text())
+    assert made["action_repeat"] == 2 and made["domain_task"] == ["finger", "turn_easy"]
+    assert made["fingertip_px_per_frame"]["mean"] > 1.0 and "spinner_tip_px_per_frame" in made
+    table = pq.read_table(out / "data/chunk-000/file-000.parquet")
+    first = np.array(table.column("observation.state").to_pylist())[8]  # episode 1's first frame
+    seed = pq.read_table(out / "meta/episodes/chunk-000/file-000.parquet").column("env_seed").to_pylist()[1]
+    env = suite.load("finger", "turn_easy", task_kwargs={"random": seed})
+    env.reset()
+    assert np.allclose(env.physics.data.qpos, first[:3], atol=1e-5)
+    target = np.array(table.column("observation.environment_state").to_pylist())[8]
+    assert np.allclose(env.physics.named.model.site_pos["target", ["x", "z"]], target, atol=1e-6)
+
+
 def test_lerobot_reads_it_when_it_is_installed(dmc: Path) -> None:
     """Checked against the real lerobot where it is installed (never a dependency of clasp): its
     reader gives the torques, the state and the very pixels clasp's own reader decodes."""
@@ -110,6 +135,8 @@ def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(t
     assert res.exit_code == 2 and "--action-repeat does not apply to gen-data --dataset reacher" in res.output
     res = run("servo", "--goal", tmp_path / "g.png", "--task", "reacher-easy")
     assert res.exit_code == 2 and "--task is DeepMind Control's" in res.output
+    res = run("servo", "--dataset", "dmc", "--goal", tmp_path / "g.png", "--task", "finger-turn_easy")
+    assert res.exit_code == 2 and "plans in reacher-easy only; finger-turn_easy has no ruler yet" in res.output
     monkeypatch.setenv("MUJOCO_GL", "nonexistent")
     res = run("gen-data", "--dataset", "dmc", "--out", tmp_path / "d", "--train", 1, "--test", 1)
     assert res.exit_code == 2 and "MuJoCo cannot render headless here (MUJOCO_GL=nonexistent)" in res.output
@@ -146,7 +173,7 @@ def test_the_tables_and_servo_run_from_the_cli(dmc: Path, tmp_path: Path, monkey
     from clasp_cli.sim.dmc import explore
 
     with _world() as world:
-        write_image(goal, explore(world, 7, 4)["frames"][-1])
+        write_image(goal, explore(world, 7, 4)[0]["frames"][-1])
     res = run("servo", "--dataset", "dmc", "--goal", goal, "--seed", 7, "--checkpoint", runs["supervised"] / "last",
               "--out", tmp_path / "servo.mp4", "--samples", 4, "--iterations", 1, "--control-steps", 2)  # fmt: skip
     assert res.exit_code == 0, res.output

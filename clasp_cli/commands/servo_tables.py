@@ -200,7 +200,7 @@ def evaluate_servo_dmc(
     with DMCWorld(task, size, repeat) as world:
         setups = []  # (seed, start fingertip, goal fingertip, goal frame)
         for s in seeds:
-            ep = explore(world, s, cfg.steps + 1)
+            ep, _ = explore(world, s, cfg.steps + 1)
             setups.append((s, tip(ep["observation.state"][0]), tip(ep["observation.state"][-1]), ep["frames"][-1]))
         rng = np.random.default_rng([cfg.seed, 1])
         random_final = []

@@ -19,23 +19,19 @@ from clasp_cli.data.lerobot_write import write_v3
 from clasp_cli.data.staging import SYNTHETIC_MARK, render_pool, staged_out
 from clasp_cli.media import write_video
 from clasp_cli.progress import progress_bar
-from clasp_cli.sim.dmc import (
-    ACTION_NAMES,
-    ACTION_REPEAT,
-    CONTROL_SECONDS,
-    STATE_NAMES,
-    TASKS,
-    DMCWorld,
-    choose_gl,
-    explore,
-    fingertip,
-    px_per_m,
-)
+from clasp_cli.sim.dmc import ACTION_REPEAT, CONTROL_SECONDS, TASKS, DMCWorld, choose_gl, explore
 
 VIDEO_KEY = "observation.image"
 ENV_STATE = "observation.environment_state"
-TASK_TEXT = {"reacher-easy": "Move the fingertip into the target."}
-NAMES = {"observation.state": STATE_NAMES, "action": ACTION_NAMES, ENV_STATE: ["target_x", "target_y"]}
+AXES = "xyz"
+
+
+def _names(task: str) -> dict[str, list[str]]:
+    """Each feature's component names, for `task`."""
+    spec = TASKS[task]
+    target = [f"target_{AXES[a]}" for a in spec.target[2]]
+    return {"observation.state": list(spec.state), "action": list(spec.action), ENV_STATE: target}
+
 
 _WORLD: dict = {}
 
@@ -64,14 +60,14 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def _episode(task: tuple[str, int, int, int, int, int, str]) -> tuple[int, dict]:
+def _episode(task: tuple[str, int, int, int, int, int, str]) -> tuple[int, dict, np.ndarray]:
     name, seed, index, length, size, repeat, backend = task
     if "world" not in _WORLD:  # one env (and GL context) per worker process
         _WORLD["world"] = DMCWorld(name, size, repeat, backend)
     world = _WORLD["world"]
-    ep = explore(world, episode_seed(seed, index), length)
+    ep, points = explore(world, episode_seed(seed, index), length)
     ep[ENV_STATE] = np.repeat(world.target()[None].astype(np.float32), length, axis=0)
-    return index, ep
+    return index, ep, points
 
 
 def generate_dmc(
@@ -81,7 +77,7 @@ def generate_dmc(
     n_test: int,
     length: int,
     size: int,
-    repeat: int,
+    repeat: int | None,
     seed: int = 0,
     workers: int = 0,
     preview: int = 0,
@@ -90,44 +86,48 @@ def generate_dmc(
     show_progress: bool = True,
 ) -> dict:
     """Roll random torques out in `task` and write the episodes; returns what was made, with how far
-    the fingertip moves a frame and the rendering speed."""
+    the task's points (the fingertip; the finger's spinner tip) move a frame and the rendering speed."""
     backend = choose_gl()  # a clear line now where dm_control is missing or MuJoCo cannot render
+    repeat = repeat or TASKS[task].repeat
     n = n_train + n_test
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     tasks = [(task, seed, i, length, size, repeat, backend) for i in range(n)]
     episodes: list[dict | None] = [None] * n
+    points: list[np.ndarray | None] = [None] * n
     with staged_out(out, overwrite) as tmp:  # a refused --out is said before anything is rendered
         t0 = time.perf_counter()
         with progress_bar(task, n * length, unit="frames", enabled=show_progress) as bar:
             if workers == 1:
-                for i, ep in map(_episode, tasks):
-                    episodes[i] = ep
+                for i, ep, at in map(_episode, tasks):
+                    episodes[i], points[i] = ep, at
                     bar.advance(length)
             else:
                 with render_pool(workers, __name__) as pool:
-                    for i, ep in pool.imap_unordered(_episode, tasks):
-                        episodes[i] = ep
+                    for i, ep, at in pool.imap_unordered(_episode, tasks):
+                        episodes[i], points[i] = ep, at
                         bar.advance(length)
             _WORLD.clear()
         seconds = time.perf_counter() - t0
-        tip = [fingertip(e["observation.state"][:, :2]) * px_per_m(size) for e in episodes]
-        moves = np.concatenate([np.linalg.norm(np.diff(t, axis=0), axis=1) for t in tip])
+        moves = np.concatenate([np.linalg.norm(np.diff(at, axis=0), axis=-1) for at in points])  # (frames, points)
         fps = 1.0 / (CONTROL_SECONDS * repeat)
         fps = round(fps) if abs(fps - round(fps)) < 1e-9 else fps  # lerobot's fps is an int where it can be
         splits = {"train": f"0:{n_train}", "test": f"{n_train}:{n}"}
         seeds = {"env_seed": [episode_seed(seed, i) for i in range(n)]}
-        write_v3(tmp, episodes, fps, VIDEO_KEY, TASK_TEXT[task], NAMES, codec, splits, "dm_control", seeds)
+        write_v3(tmp, episodes, fps, VIDEO_KEY, TASKS[task].text, _names(task), codec, splits, "dm_control", seeds)
         summary = {
             "format": "clasp-dmc",
             "task": task,
-            "domain_task": list(TASKS[task]),
+            "domain_task": [TASKS[task].domain, TASKS[task].name],
             "seed": seed,
             "episodes": {"train": n_train, "test": n_test},
             "frames_per_episode": length,
             "image_size": size,
             "action_repeat": repeat,
             "control_seconds": CONTROL_SECONDS,
-            "fingertip_px_per_frame": {"mean": round(float(moves.mean()), 2), "max": round(float(moves.max()), 2)},
+            **{
+                f"{name}_px_per_frame": {"mean": round(float(m.mean()), 2), "max": round(float(m.max()), 2)}
+                for (name, _, _), m in zip(TASKS[task].points, moves.T, strict=True)
+            },
             "gl_backend": backend,
         }
         (tmp / SYNTHETIC_MARK).write_text(json.dumps(summary, indent=2) + "\n")
