@@ -29,6 +29,11 @@ from clasp_cli.model.networks import (
     sample,
 )
 
+# The vote weights' logits are the weigher's output times this. Adam moves a parameter by about the
+# learning rate a step, so at 1 a weight changed by under 10% in 250 steps on PushT (the agent's
+# pixels 1.14, the others 1.08); a weight must be able to fall by e^-4 within a few hundred.
+VOTE_WEIGHT_GAIN = 10.0
+
 
 class Conditioning(NamedTuple):
     """Encoded conditioning frames: g (B, K, g_dim), skip features (the first frame's where frames
@@ -164,7 +169,8 @@ class CLASP(WorldModel):
             reach = self.cfg.kernel_size // 2
             weights = None
             if self.cfg.vote_weights:
-                weights = self.vote_weigher(torch.cat([cur, prev], dim=1).float()).clamp(-10, 10).exp()
+                logits = VOTE_WEIGHT_GAIN * self.vote_weigher(torch.cat([cur, prev], dim=1).float())
+                weights = logits.clamp(-10, 10).exp()
             # the frames need no gradient, so neither do the costs: only the weights learn
             if self.cfg.shift_votes:
                 costs = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), reach, weights)
