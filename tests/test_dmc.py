@@ -72,9 +72,9 @@ def test_it_is_deterministic_per_seed_and_the_reader_takes_the_torques(dmc: Path
 
 
 def test_finger_turn_easy_is_written_with_its_three_joints_and_the_spinners_motion(tmp_path: Path) -> None:
+    _world(8).close()  # first: it chooses the GL backend before dm_control is imported
     from dm_control import suite
 
-    _world(8).close()
     out = tmp_path / "finger"
     res = run("gen-data", "--dataset", "dmc", "--task", "finger-turn_easy", "--out", out, "--train", 2, "--test", 1,
               "--seq-len", 8, "--workers", 1, "--codec", "h264")  # fmt: skip
@@ -128,6 +128,27 @@ def test_the_ruler_reads_the_joints_and_sees_no_arm_where_there_is_none() -> Non
     floor = np.full((1, 64, 64, 3), (25, 51, 76), np.uint8)
     noise = rng.integers(0, 256, (2, 64, 64, 3)).astype(np.uint8)
     assert np.isnan(read_joints(np.concatenate([floor, noise]))).all()
+
+
+def test_the_finger_ruler_reads_the_joints_and_the_spinners_axis_and_sees_nothing_where_there_is_nothing() -> None:
+    from clasp_cli.perceive.finger import finger_points, half_turn_error, read_state, to_px
+
+    _world(8).close()
+    world = DMCWorld("finger-turn_easy", 64)
+    rng = np.random.default_rng(3)
+    world.reset(3)
+    states = [np.r_[rng.uniform(-1.7, 1.7, 2), rng.uniform(-np.pi, np.pi), 0.0, 0.0, 0.0] for _ in range(12)]
+    frames = np.stack([world.set_state(st) for st in states])
+    world.close()
+    q = np.array(states)[:, :3]
+    read = read_state(frames)
+    tip = np.linalg.norm(
+        to_px(finger_points(read[:, :2])["fingertip"], 64) - to_px(finger_points(q[:, :2])["fingertip"], 64), axis=-1
+    )
+    assert np.median(tip) < 1.0 and np.degrees(np.median(half_turn_error(read[:, 2], q[:, 2]))) < 5.0
+    assert np.isnan(read_state(np.zeros((1, 64, 64, 3), np.uint8))).all()  # an empty frame: no guess
+    noise = np.random.default_rng(0).integers(0, 256, (1, 64, 64, 3)).astype(np.uint8)
+    assert np.isnan(read_state(noise)).all()
 
 
 def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(tmp_path: Path, monkeypatch) -> None:

@@ -60,7 +60,7 @@ def targetness(frames: np.ndarray) -> np.ndarray:
     return np.clip((red - 40.0) / 40.0, 0.0, 1.0) * np.clip(1.0 - np.abs(f[..., 1] - f[..., 2]) / 30.0, 0.0, 1.0)
 
 
-def _bilinear(m: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def bilinear(m: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """m (S, S) at points (x, y) px (pixel centres at i + 0.5); 0 outside the frame."""
     s = m.shape[0]
     u, v = x - 0.5, y - 0.5
@@ -90,10 +90,10 @@ def _links(q1: np.ndarray, q2: np.ndarray, size: int) -> tuple[np.ndarray, np.nd
 
 def _cover(m: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     x, y = _links(q1, q2, m.shape[0])
-    return _bilinear(m, x, y).mean(-1)
+    return bilinear(m, x, y).mean(-1)
 
 
-def _blur(m: np.ndarray) -> np.ndarray:
+def blur(m: np.ndarray) -> np.ndarray:
     p = np.pad(m, 1)
     k = (1.0, 2.0, 1.0)
     rows = sum(w * p[:, i : i + m.shape[1]] for i, w in enumerate(k)) / 4
@@ -123,7 +123,7 @@ def read_joints(frames: np.ndarray) -> np.ndarray:
         arm = m
         # The target is drawn over the arm: a link under it is neither seen nor ruled out.
         m = np.maximum(m, HIDDEN * hidden)
-        j = int(np.argmax(np.pad(_blur(m), 1).ravel()[index].mean(-1)))  # nearest pixel: the map is blurred
+        j = int(np.argmax(np.pad(blur(m), 1).ravel()[index].mean(-1)))  # nearest pixel: the map is blurred
         best = np.array([q1g[j], q2g[j]])
         span = _COARSE
         for step in _FINE:
