@@ -15,7 +15,7 @@ from clasp_cli.sim.pusht import AGENT_RADIUS, BLOCK_AREA, BLOCK_CENTROID_LOCAL, 
 _BLOCK_RGB = np.array(BLOCK_RGB)
 
 
-def _blue(frames: np.ndarray) -> np.ndarray:
+def agent_colour(frames: np.ndarray) -> np.ndarray:
     """Per pixel, how much of the agent's colour it holds, 0..1, from blue over the larger of red
     and green: 120–130 for the agent (outline, fill), about 20 for the T's greys, ≤ 0 for white, the
     goal zone and the walls; a pixel half agent, half anything else is ≥ 60, and so is the darker,
@@ -29,7 +29,7 @@ def _gray(frames: np.ndarray) -> np.ndarray:
     """Per pixel, how much of the block's colours it holds, 0..1 (1 within 12 of one, 0 beyond 45)."""
     f = frames.astype(np.float32)[..., None, :]
     d = np.linalg.norm(f - _BLOCK_RGB, axis=-1).min(-1)
-    return np.clip((45.0 - d) / 33.0, 0.0, 1.0) * (_blue(frames) < 0.5)
+    return np.clip((45.0 - d) / 33.0, 0.0, 1.0) * (agent_colour(frames) < 0.5)
 
 
 def _centroid(weights: np.ndarray, min_mass: float, window: float | None) -> np.ndarray:
@@ -60,7 +60,7 @@ def detect_agent(frames: np.ndarray) -> np.ndarray:
     reacher's blue floor, say)."""
     size = frames.shape[1]
     r = AGENT_RADIUS * size / WORLD_PX
-    blue = _blue(frames)
+    blue = agent_colour(frames)
     found = _centroid(blue, min_mass=np.pi * r * r / 3, window=2 * r + 1)
     found[blue.sum((1, 2)) > 4 * np.pi * r * r] = np.nan
     return found
