@@ -20,6 +20,7 @@ from clasp_cli.sim.dmc import fingertip
 
 
 def stats(e: np.ndarray) -> dict:
+    """Mean, median, p95 and p99 of the finite values."""
     e = e[np.isfinite(e)]
     return {k: round(float(f(e)), 3) for k, f in (("mean", np.mean), ("median", np.median),
             ("p95", lambda x: np.percentile(x, 95)), ("p99", lambda x: np.percentile(x, 99)))}  # fmt: skip

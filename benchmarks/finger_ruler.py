@@ -16,15 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
+from dmc_ruler import stats  # benchmarks/, beside this script
 
 from clasp_cli.data.lerobot import lerobot_source
 from clasp_cli.perceive.finger import finger_points, half_turn_error, read_state, spinner_tip, to_px
-
-
-def stats(e: np.ndarray) -> dict:
-    e = e[np.isfinite(e)]
-    return {k: round(float(f(e)), 3) for k, f in (("mean", np.mean), ("median", np.median),
-            ("p95", lambda x: np.percentile(x, 95)), ("p99", lambda x: np.percentile(x, 99)))}  # fmt: skip
 
 
 def main() -> None:
