@@ -1,0 +1,61 @@
+"""What a latent model's z carries on finger-turn_easy: how well the joints' change over a step, the
+torques of that step and the change of the step before (momentum) are read from the posterior
+means, linearly and by k-NN.
+
+python benchmarks/finger_latents.py --data DIR --checkpoint RUN/last [--checkpoint ...] [--clips 200]
+
+Over frames 1–11 of the first test clips (10 pairs each; frame 0 gives the previous change). Prints
+JSON per checkpoint, with what the torques alone, and with the previous change, say of the joints'
+change: the most a z that carries only the torques can explain of it.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from clasp_cli.data.dataset import open_dataset
+from clasp_cli.eval.latent import knn_r2, linear_r2, posterior_means
+from clasp_cli.model.checkpoint import load_model
+
+PAIRS = 10
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--checkpoint", type=Path, action="append", required=True)
+    ap.add_argument("--clips", type=int, default=200)
+    args = ap.parse_args()
+    torch.set_num_threads(1)  # beside the trainings it looks at
+    test = open_dataset(args.data, "lerobot", 64, labels="action", show_progress=False).split("test")
+    frames = np.asarray(test.frames[: args.clips])
+    q = np.asarray(test.state[: args.clips])[..., :2]  # the finger's two joints
+    steps = range(1, PAIRS + 1)
+    pairs = np.stack([frames[:, t : t + 2] for t in steps], 1).reshape(-1, 2, *frames.shape[2:])
+    change = np.stack([q[:, t + 1] - q[:, t] for t in steps], 1).reshape(-1, 2)
+    before = np.stack([q[:, t] - q[:, t - 1] for t in steps], 1).reshape(-1, 2)
+    torques = np.stack([np.asarray(test.actions[: args.clips])[:, t] for t in steps], 1).reshape(-1, 2)
+    out = {
+        "pairs": len(pairs),
+        "linear_r2_change_from_torques": round(linear_r2(torques, change), 3),
+        "linear_r2_change_from_torques_and_previous_change": round(
+            linear_r2(np.concatenate([torques, before], 1), change), 3
+        ),
+    }
+    for path in args.checkpoint:
+        model = load_model(path)[0].eval()
+        with torch.no_grad():
+            mu = posterior_means(model, pairs)
+        out[str(path)] = {
+            f"{how}_r2_{name}_from_z": round(fit(mu, y), 3)
+            for name, y in (("change", change), ("torques", torques), ("previous_change", before))
+            for how, fit in (("linear", linear_r2), ("knn", knn_r2))
+        }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
