@@ -1,6 +1,7 @@
 """What a latent model's z carries on finger-turn_easy: how well the joints' change over a step, the
 torques of that step and the change of the step before (momentum) are read from the posterior
-means, linearly and by k-NN.
+means, linearly and by k-NN; and whether z is the pose the step ends in (k-NN of the next joint
+angles from z) or a change that depends on the pose (k-NN of the change from z and the pose).
 
 python benchmarks/finger_latents.py --data DIR --checkpoint RUN/last [--checkpoint ...] [--clips 200]
 
@@ -49,10 +50,16 @@ def main() -> None:
         model = load_model(path)[0].eval()
         with torch.no_grad():
             mu = posterior_means(model, pairs)
+        with_pose = np.concatenate([mu / mu.std(0).clip(1e-6), np.cos(q[:, steps]).reshape(-1, 2),
+                                    np.sin(q[:, steps]).reshape(-1, 2)], 1)  # fmt: skip
         out[str(path)] = {
-            f"{how}_r2_{name}_from_z": round(fit(mu, y), 3)
-            for name, y in (("change", change), ("torques", torques), ("previous_change", before))
-            for how, fit in (("linear", linear_r2), ("knn", knn_r2))
+            **{
+                f"{how}_r2_{name}_from_z": round(fit(mu, y), 3)
+                for name, y in (("change", change), ("torques", torques), ("previous_change", before))
+                for how, fit in (("linear", linear_r2), ("knn", knn_r2))
+            },
+            "knn_r2_next_pose_from_z": round(knn_r2(mu, q[:, 2 : PAIRS + 2].reshape(-1, 2)), 3),
+            "knn_r2_change_from_z_and_pose": round(knn_r2(with_pose, change), 3),
         }
     print(json.dumps(out, indent=2))
 
