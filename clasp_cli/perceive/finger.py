@@ -82,7 +82,8 @@ def _plane(size: int) -> tuple[np.ndarray, np.ndarray]:
 
     yy, xx = np.mgrid[:size, :size] + 0.5
     corners = [meet(yy + dy, xx + dx) for dy, dx in ((-0.5, -0.5), (-0.5, 0.5), (0.5, -0.5))]
-    area = np.abs(np.cross(corners[1] - corners[0], corners[2] - corners[0]))
+    a, b = corners[1] - corners[0], corners[2] - corners[0]
+    area = np.abs(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])  # the 2-D cross product
     return meet(yy, xx), area
 
 
