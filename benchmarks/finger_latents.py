@@ -31,14 +31,18 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=200)
     args = ap.parse_args()
     torch.set_num_threads(1)  # beside the trainings it looks at
-    test = open_dataset(args.data, "lerobot", 64, labels="action", show_progress=False).split("test")
+    models = [(path, load_model(path)[0].eval()) for path in args.checkpoint]
+    sizes = {m.cfg.image_size for _, m in models}
+    if len(sizes) > 1:
+        raise SystemExit(f"the checkpoints see frames of different sizes ({sorted(sizes)}): probe them apart")
+    test = open_dataset(args.data, "lerobot", sizes.pop(), labels="action", show_progress=False).split("test")
     frames = np.asarray(test.frames[: args.clips])
     q = np.asarray(test.state[: args.clips])[..., :2]  # the finger's two joints
-    steps = range(1, PAIRS + 1)
-    pairs = np.stack([frames[:, t : t + 2] for t in steps], 1).reshape(-1, 2, *frames.shape[2:])
-    change = np.stack([q[:, t + 1] - q[:, t] for t in steps], 1).reshape(-1, 2)
-    before = np.stack([q[:, t] - q[:, t - 1] for t in steps], 1).reshape(-1, 2)
-    torques = np.stack([np.asarray(test.actions[: args.clips])[:, t] for t in steps], 1).reshape(-1, 2)
+    steps = slice(1, PAIRS + 1)
+    pairs = np.stack([frames[:, t : t + 2] for t in range(1, PAIRS + 1)], 1).reshape(-1, 2, *frames.shape[2:])
+    change = (q[:, 2 : PAIRS + 2] - q[:, steps]).reshape(-1, 2)
+    before = (q[:, steps] - q[:, :PAIRS]).reshape(-1, 2)
+    torques = np.asarray(test.actions[: args.clips])[:, steps].reshape(-1, 2)
     out = {
         "pairs": len(pairs),
         "linear_r2_change_from_torques": round(linear_r2(torques, change), 3),
@@ -46,8 +50,7 @@ def main() -> None:
             linear_r2(np.concatenate([torques, before], 1), change), 3
         ),
     }
-    for path in args.checkpoint:
-        model = load_model(path)[0].eval()
+    for path, model in models:
         with torch.no_grad():
             mu = posterior_means(model, pairs)
         with_pose = np.concatenate([mu / mu.std(0).clip(1e-6), np.cos(q[:, steps]).reshape(-1, 2),

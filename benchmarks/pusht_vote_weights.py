@@ -18,7 +18,6 @@ import torch
 
 from clasp_cli.eval.pusht_tables import open_pusht
 from clasp_cli.model.checkpoint import load_model
-from clasp_cli.model.clasp import VOTE_WEIGHT_GAIN
 from clasp_cli.model.motion import changed_pixels
 from clasp_cli.model.tensors import to_tensor
 from clasp_cli.perceive.pusht import agent_colour
@@ -33,8 +32,7 @@ def measure(model: torch.nn.Module, frames: np.ndarray) -> dict:
     agent = torch.from_numpy(agent_px[:, 1:] | agent_px[:, :-1]).flatten(0, 1)
     x = to_tensor(frames)
     cur, prev = x[:, 1:].flatten(0, 1), x[:, :-1].flatten(0, 1)
-    logits = VOTE_WEIGHT_GAIN * model.vote_weigher(torch.cat([cur, prev], dim=1))
-    w = logits.clamp(-10, 10).exp()
+    w = model.vote_weights(cur, prev)
     changed = changed_pixels(cur, prev, dilate=False).bool()
     on, off = changed & agent, changed & ~agent
     return {

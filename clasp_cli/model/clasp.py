@@ -167,10 +167,7 @@ class CLASP(WorldModel):
         if self.cfg.posterior_shifts:
             cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
             reach = self.cfg.kernel_size // 2
-            weights = None
-            if self.cfg.vote_weights:
-                logits = VOTE_WEIGHT_GAIN * self.vote_weigher(torch.cat([cur, prev], dim=1).float())
-                weights = logits.clamp(-10, 10).exp()
+            weights = self.vote_weights(cur, prev) if self.cfg.vote_weights else None
             # the frames need no gradient, so neither do the costs: only the weights learn
             if self.cfg.shift_votes:
                 costs = shift_votes(cur, prev, changed_pixels(cur, prev, dilate=False), reach, weights)
@@ -178,6 +175,12 @@ class CLASP(WorldModel):
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
+
+    def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+        """With vote_weights: each pixel's weight (B, 1, S, S), positive, from its colour in frames
+        `cur` and `prev` (B, 3, S, S); all 1 before training."""
+        logits = VOTE_WEIGHT_GAIN * self.vote_weigher(torch.cat([cur, prev], dim=1).float())
+        return logits.clamp(-10, 10).exp()
 
     def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
         """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → the latents that drive
