@@ -249,7 +249,10 @@ Force = Annotated[
 Seed = Annotated[int, typer.Option(metavar="N", help="Random seed.")]
 Task = Annotated[
     DMCTaskChoice,
-    typer.Option(metavar="reacher-easy|finger-turn_easy", help="dmc: the suite's task (servo: reacher-easy)."),
+    typer.Option(
+        metavar="reacher-easy|finger-turn_easy",
+        help="dmc: the suite's task (servo: the packaged checkpoints are reacher-easy's).",
+    ),
 ]
 Checkpoints = Annotated[
     Optional[list[str]],
@@ -962,8 +965,6 @@ def servo_cmd(
     cfg = CEMConfig(steps, horizon or steps, samples, elites, iterations, shrink, init, project, seed)
     if env != "dmc" and ctx.get_parameter_source("task").name == "COMMANDLINE":
         raise ClaspError("--task is DeepMind Control's (--dataset dmc)")
-    if task != "reacher-easy":  # the ruler that reads a goal and a plan's frames is the reacher's
-        raise ClaspError(f"servo --dataset dmc plans in reacher-easy only; {task} has no ruler yet")
     if env in ("pusht", "dmc"):
         _servo_world(env, task, goal, start, start_angle, background, checkpoint, out, plot, episodes, cfg, cost,
                      device, json_out, control_steps is None, horizon is None)  # fmt: skip

@@ -156,8 +156,8 @@ def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(t
     assert res.exit_code == 2 and "--action-repeat does not apply to gen-data --dataset reacher" in res.output
     res = run("servo", "--goal", tmp_path / "g.png", "--task", "reacher-easy")
     assert res.exit_code == 2 and "--task is DeepMind Control's" in res.output
-    res = run("servo", "--dataset", "dmc", "--goal", tmp_path / "g.png", "--task", "finger-turn_easy")
-    assert res.exit_code == 2 and "plans in reacher-easy only; finger-turn_easy has no ruler yet" in res.output
+    res = run("servo", "--dataset", "dmc", "--episodes", 1, "--task", "finger-turn_easy")
+    assert res.exit_code == 2 and "no packaged checkpoint plans in finger-turn_easy" in res.output
     monkeypatch.setenv("MUJOCO_GL", "nonexistent")
     res = run("gen-data", "--dataset", "dmc", "--out", tmp_path / "d", "--train", 1, "--test", 1)
     assert res.exit_code == 2 and "MuJoCo cannot render headless here (MUJOCO_GL=nonexistent)" in res.output
@@ -204,4 +204,50 @@ def test_the_tables_and_servo_run_from_the_cli(dmc: Path, tmp_path: Path, monkey
     blank = tmp_path / "blank.png"
     write_image(blank, np.full((64, 64, 3), (25, 51, 76), np.uint8))
     res = run("servo", "--dataset", "dmc", "--goal", blank, "--checkpoint", runs["clasp"] / "last")
-    assert res.exit_code == 2 and "no reacher arm found in the goal" in res.output
+    assert res.exit_code == 2 and "no reacher-easy arm found in the goal" in res.output
+
+
+def test_the_fingers_tables_and_servo_read_the_finger(tmp_path: Path) -> None:
+    """finger-turn_easy data is measured by the finger's ruler: its joints' names, its fingertip, and a
+    servo in its own simulator."""
+    _world(8).close()
+    data = tmp_path / "finger"
+    res = run("gen-data", "--dataset", "dmc", "--task", "finger-turn_easy", "--out", data, "--train", 3, "--test", 2,
+              "--seq-len", 25, "--workers", 1, "--codec", "h264")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    runs = {}
+    for model in ("clasp", "supervised"):
+        out = runs[model] = tmp_path / model
+        res = run("train", "--dataset", "lerobot", "--data", data, "--out", out, "--model", model, "--output", "draw",
+                  "--steps", 1, "--batch-size", 2)  # fmt: skip
+        assert res.exit_code == 0, res.output
+    res = run("fit-map", "--checkpoint", runs["clasp"] / "last", "--data", data, "--map-steps", 10, "--heldout", 2)
+    assert res.exit_code == 0, res.output
+    ckpts = [a for m in ("clasp", "supervised") for a in ("--checkpoint", runs[m] / "last")]
+    res = run("predict", "--dataset", "dmc", "--data", data, *ckpts, "--sequences", 2)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["task"] == "finger-turn_easy" and "perceive/finger.py" in doc["ruler"]
+    assert set(doc["rows"][0]["joint_error_deg"]) == {"proximal", "distal"} and "finger_lost" in doc["rows"][0]
+    assert doc["rows"][1]["median"] < 1.5  # the ruler on the true frames
+    assert "| proximal (deg) | distal (deg) | finger lost |" in doc["markdown"]
+    res = run("transplant", "--dataset", "dmc", "--data", data, "--checkpoint", runs["clasp"] / "last",
+              "--sequences", 3)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["task"] == "finger-turn_easy"
+    res = run("servo", "--dataset", "dmc", "--task", "finger-turn_easy", "--episodes", 1, "--checkpoint",
+              runs["supervised"] / "last", "--samples", 4, "--iterations", 1, "--control-steps", 2)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "the finger at rest" in json.loads(res.stdout)["protocol"]
+    goal = tmp_path / "goal.png"
+    from clasp_cli.media import write_image
+    from clasp_cli.sim.dmc import explore
+
+    with DMCWorld("finger-turn_easy", 64) as world:
+        write_image(goal, explore(world, 7, 4)[0]["frames"][-1])
+    res = run("servo", "--dataset", "dmc", "--task", "finger-turn_easy", "--goal", goal, "--start", goal, "--seed", 7,
+              "--checkpoint", runs["supervised"] / "last", "--out", tmp_path / "servo.mp4", "--samples", 4,
+              "--iterations", 1, "--control-steps", 2)  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["action_repeat"] == 2 and len(doc["final_state"]) == 6 and doc["start_distance_px"] < 1.5

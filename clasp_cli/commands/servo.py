@@ -1,5 +1,5 @@
 """`clasp servo`: plan to a goal image, in the simulated reacher (`--goal`), PushT (`--dataset
-pusht`) or DeepMind Control's reacher (`--dataset dmc`): read the goal and start images, decide where the episode starts and how many steps the
+pusht`) or DeepMind Control (`--dataset dmc`: the reacher or the finger): read the goal and start images, decide where the episode starts and how many steps the
 goal needs, run the planner, write the executed video and the plan figure."""
 
 from __future__ import annotations
@@ -13,16 +13,15 @@ from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.media import fit_size, label_grid, read_frames, write_image, write_video
 from clasp_cli.model.store import load_predictor
-from clasp_cli.perceive.dmc import read_joints
-from clasp_cli.perceive.dmc import to_px as dmc_px
+from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.perceive.pusht import detect_agent, estimate_block_pose, to_px, to_world
 from clasp_cli.perceive.reacher import checkpoint_detector, detect_angle
 from clasp_cli.plan.cem import CEMConfig, Planner
-from clasp_cli.plan.dmc import checkpoint_repeat, dmc_planner, dmc_steps
+from clasp_cli.plan.dmc import checkpoint_repeat, default_dmc_checkpoint, dmc_planner, dmc_steps
 from clasp_cli.plan.features import Features
 from clasp_cli.plan.pusht import move_range, pusht_planner, pusht_steps
 from clasp_cli.plan.servo import angular_distance, control_steps, held_out_scene, plan_figure, servo
-from clasp_cli.sim.dmc import DMCWorld, fingertip
+from clasp_cli.sim.dmc import DMCWorld
 from clasp_cli.sim.pusht import PushTWorld
 from clasp_cli.sim.reacher import Reacher, wrap_deg
 
@@ -231,38 +230,44 @@ def servo_dmc_files(
     auto_steps: bool = True,
     auto_horizon: bool = True,
 ) -> dict:
-    """Servo DeepMind Control's reacher until its fingertip is where the goal image shows it, from
-    the env's start for `seed` (the target's place and the arm's), with the arm put where the start
-    image shows it when one is given; write the executed video (and the plan figure)."""
-    model, maps, path, doc = load_predictor(checkpoint or "dmc-reacher-clasp", device)
+    """Servo a DeepMind Control task's body (the reacher's arm, the finger) until its fingertip is
+    where the goal image shows it, from the env's start for `seed` (the target's place and the
+    body's), with the driven joints put where the start image shows them, at rest, when one is
+    given; write the executed video (and the plan figure)."""
+    ruler = task_ruler(task)
+    model, maps, path, doc = load_predictor(checkpoint or default_dmc_checkpoint(task), device)
     size = model.cfg.image_size
     notes = list(doc["notes"])
     goal_img = fit_size(read_frames(goal)[-1:], size, "goal", notes)[0]
-    goal_q = read_joints(goal_img[None])[0]
+    goal_q = ruler.read(goal_img[None])[0]
     if not np.isfinite(goal_q).all():
-        raise ClaspError(f"no reacher arm found in the goal image {goal}")
-    goal_tip = dmc_px(fingertip(goal_q), size)
+        raise ClaspError(f"no {task} {ruler.body} found in the goal image {goal}")
+    goal_tip = ruler.tip_px(goal_q, size)
     repeat, note = checkpoint_repeat(path)
     notes += [note] if note else []
     planner_cfg = cfg
     with DMCWorld(task, size, repeat) as world:
         world.reset(seed)
         if start is not None:
-            start_q = read_joints(fit_size(read_frames(start)[-1:], size, "start", notes)[0][None])[0]
+            start_q = ruler.read(fit_size(read_frames(start)[-1:], size, "start", notes)[0][None])[0]
             if not np.isfinite(start_q).all():
-                raise ClaspError(f"no reacher arm found in the start image {start}: give --seed S instead")
-            world.set_state(np.array([*start_q, 0.0, 0.0]))
-            notes.append(f"the arm is put where the start image shows it, at rest; the target is seed {seed}'s")
+                raise ClaspError(f"no {task} {ruler.body} found in the start image {start}: give --seed S instead")
+            state = world.state
+            state[:2], state[len(state) // 2 :] = start_q, 0.0  # the driven joints as shown, everything at rest
+            world.set_state(state)
+            notes.append(
+                f"the {ruler.body} is put where the start image shows it, at rest; the rest of the scene is seed {seed}'s"
+            )
         origin = world.state
-        distance = float(np.linalg.norm(dmc_px(fingertip(origin[:2]), size) - goal_tip))
+        distance = float(np.linalg.norm(ruler.tip_px(origin[:2], size) - goal_tip))
         if auto_steps:
             planner_cfg = replace(planner_cfg, steps=dmc_steps(distance, size))
         if auto_horizon:
             planner_cfg = replace(planner_cfg, horizon=planner_cfg.steps)
-        run = servo(dmc_planner(model, maps, doc, planner_cfg, device), world, goal_img)
+        run = servo(dmc_planner(model, maps, doc, planner_cfg, device, task), world, goal_img)
     write_run(run, goal_img, out, plot)
     final = np.asarray(run["states"][-1], np.float64)
-    final_distance = float(np.linalg.norm(dmc_px(fingertip(final[:2]), size) - goal_tip))
+    final_distance = float(np.linalg.norm(ruler.tip_px(final[:2], size) - goal_tip))
     if final_distance > distance:
         notes.append(
             f"the fingertip ended farther from the goal than it started ({final_distance:.2f} > {distance:.2f} px)"

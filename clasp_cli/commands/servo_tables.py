@@ -13,7 +13,7 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.eval.plots import efficiency_figure
 from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
 from clasp_cli.model.store import checkpoint_name, load_predictor, packaged
-from clasp_cli.perceive.dmc import to_px as dmc_px
+from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.perceive.pusht import to_px
 from clasp_cli.plan.cem import CEMConfig, Planner
 from clasp_cli.plan.dmc import checkpoint_repeat, dmc_planner, torque_range
@@ -21,7 +21,7 @@ from clasp_cli.plan.features import Features
 from clasp_cli.plan.pusht import move_range, pusht_planner
 from clasp_cli.plan.servo import angular_distance, episode_setup, held_out_scene, servo
 from clasp_cli.progress import progress_iter
-from clasp_cli.sim.dmc import DMCWorld, explore, fingertip
+from clasp_cli.sim.dmc import DMCWorld, explore
 from clasp_cli.sim.pusht import STEP_PX, PushTWorld
 from clasp_cli.sim.reacher import Reacher
 
@@ -179,9 +179,13 @@ DMC_SERVO_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-
 def evaluate_servo_dmc(
     episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, device: str, task: str = "reacher-easy"
 ) -> dict:
-    """Servoing in DeepMind Control's reacher over the same episodes for every row: the env's start
-    for a seed (the arm at rest), the goal the frame that T random torques take it to (an episode as
-    gen-data makes them), and the final distance of the true fingertip to the goal's (px)."""
+    """Servoing in a DeepMind Control task over the same episodes for every row: the env's start
+    for a seed (the body at rest), the goal the frame that T random torques take it to (an episode as
+    gen-data makes them), and the final distance of the true fingertip to the goal's (px). The
+    packaged checkpoints are the reacher's: another task's are given."""
+    ruler = task_ruler(task)
+    if not checkpoints and task != "reacher-easy":
+        raise ClaspError(f"no packaged checkpoint plans in {task}: give --checkpoint RUN/last for each row")
     loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(DMC_SERVO_DEFAULTS)]
     for *_, doc in loaded:
         torque_range(doc)  # DeepMind Control checkpoints only, before any episode is run
@@ -195,7 +199,7 @@ def evaluate_servo_dmc(
     seeds = np.random.default_rng(cfg.seed).integers(0, 2**31 - 1, episodes).tolist()
 
     def tip(state: np.ndarray) -> np.ndarray:
-        return dmc_px(fingertip(np.asarray(state)[:2]), size)
+        return ruler.tip_px(np.asarray(state)[:2], size)
 
     with DMCWorld(task, size, repeat) as world:
         setups = []  # (seed, start fingertip, goal fingertip, goal frame)
@@ -214,7 +218,7 @@ def evaluate_servo_dmc(
             {"row": "Random", **distance_stats([float(np.linalg.norm(g[2] - f)) for g, f in zip(setups, random_final, strict=True)])},
         ]  # fmt: skip
         for model, maps, path, doc in loaded:
-            planner = dmc_planner(model, maps, doc, cfg, device)
+            planner = dmc_planner(model, maps, doc, cfg, device, task)
             dist, ms = [], []
             for s, _, goal, goal_img in progress_iter(setups, checkpoint_name(path)):
                 world.reset(s)
@@ -230,7 +234,7 @@ def evaluate_servo_dmc(
         "episodes": episodes,
         "task": task,
         "action_repeat": repeat,
-        "protocol": f"the env's start for a seed, the arm at rest; goal = the frame {cfg.steps} random torques "
+        "protocol": f"the env's start for a seed, the {ruler.body} at rest; goal = the frame {cfg.steps} random torques "
         "take it to; distance of the true final fingertip to the goal's",
         "measured_by": f"the simulator's joint angles (px of {size}-px frames)",
         "cost": "fingertip (the ruler's, in the last predicted frame against the goal's)",

@@ -1,10 +1,11 @@
-"""DeepMind Control reacher's tables on a dataset's held-out episodes: prediction (Table 1's analogue:
-the fingertip's position error and the joint angles' in frames predicted from the true torques),
-transplant (a donor's z onto an arm at rest, against what the simulator does with the donor's
-torques from there), and what z carries (the probes, with the momentum a torque does not say).
+"""DeepMind Control's tables on a dataset's held-out episodes (the reacher's or the finger's, as
+gen-data recorded): prediction (Table 1's analogue: the fingertip's position error and the driven
+joints' in frames predicted from the true torques), transplant (a donor's z onto a body at rest,
+against what the simulator does with the donor's torques from there), and what z carries (the
+probes, with the momentum a torque does not say).
 
-Every predicted frame is read by the ruler of perceive/dmc.py; the truth is the dataset's own
-`observation.state`. Errors are in px of the model's frames and in degrees.
+Every predicted frame is read by the task's ruler (perceive/dmc_rulers.py); the truth is the
+dataset's own `observation.state`. Errors are in px of the model's frames and in degrees.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ from clasp_cli.model.inference import predict, read_latents, transplant
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.store import check_size, checkpoint_name, load, load_predictor, packaged
 from clasp_cli.model.tensors import to_tensor
-from clasp_cli.perceive.dmc import read_joints, to_px
+from clasp_cli.perceive.dmc_rulers import TaskRuler, task_ruler
 from clasp_cli.progress import progress_iter
-from clasp_cli.sim.dmc import DMCWorld, fingertip
+from clasp_cli.sim.dmc import TASKS, DMCWorld
 
 PREDICT_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-supervised")
 TRANSPLANT_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp")
@@ -39,37 +40,49 @@ AT_REST = 1e-6  # rad/s: a clip whose first frame's joints move slower than this
 
 @dataclass
 class DMCClips:
-    """Test clips: frames (N, T, S, S, 3) uint8, torques (N, T-1, 2), state (N, T, 4: angles, velocities)."""
+    """Test clips of one task: frames (N, T, S, S, 3) uint8, torques (N, T-1, 2), state (N, T, the
+    joint angles, then their velocities; the two driven joints first), and the task's ruler."""
 
     frames: np.ndarray
     torques: np.ndarray
     state: np.ndarray
+    ruler: TaskRuler
 
     @property
     def size(self) -> int:
         return int(self.frames.shape[2])
 
+    @property
+    def velocities(self) -> np.ndarray:
+        """The joints' velocities (N, T, joints)."""
+        return self.state[..., self.state.shape[-1] // 2 :]
+
     def tip_px(self, angles: np.ndarray) -> np.ndarray:
-        return to_px(fingertip(angles), self.size)
+        return self.ruler.tip_px(angles, self.size)
+
+    def read(self, frames: np.ndarray) -> np.ndarray:
+        """The driven joints' angles (..., 2) the ruler reads in frames (..., S, S, 3)."""
+        flat = frames.reshape(-1, *frames.shape[-3:])
+        return self.ruler.read(flat).reshape(*frames.shape[:-3], 2)
 
 
 def open_dmc(data: Path, size: int, n: int | None = None) -> tuple[object, DMCClips]:
-    """A dataset gen-data dmc wrote (the reacher's torques and joint state) and its first n test clips."""
+    """A dataset gen-data dmc wrote (its task's torques and joint state) and its first n test clips."""
+    task = dataset_task(data)
+    ruler, spec = task_ruler(task), TASKS[task]
     ds = open_dataset(data, "lerobot", size, labels="action")
     test = ds.split("test")
     state = np.asarray(test.state)
-    if ds.action_dim != 2 or state.shape[-1] != 4:
-        raise ClaspError(f"{data}: not DeepMind Control reacher data (2 torques, a 4-number joint state)")
+    if ds.action_dim != len(spec.action) or state.shape[-1] != len(spec.state):
+        raise ClaspError(
+            f"{data}: not DeepMind Control {task} data ({len(spec.action)} torques, a {len(spec.state)}-number "
+            "joint state)"
+        )
     n = len(test) if n is None else n
     if not 1 <= n <= len(test):
         raise ClaspError(f"--sequences must be between 1 and the {len(test)} test clips, got {n}")
-    return ds, DMCClips(np.asarray(test.frames[:n]), np.asarray(test.actions[:n]), state[:n].astype(np.float64))
-
-
-def _read(frames: np.ndarray) -> np.ndarray:
-    """Joint angles (..., 2) the ruler reads in frames (..., S, S, 3)."""
-    flat = frames.reshape(-1, *frames.shape[-3:])
-    return read_joints(flat).reshape(*frames.shape[:-3], 2)
+    clips = DMCClips(np.asarray(test.frames[:n]), np.asarray(test.actions[:n]), state[:n].astype(np.float64), ruler)
+    return ds, clips
 
 
 def _joint_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -91,7 +104,7 @@ class PredictionTask:
         self.true_tip = clips.tip_px(self.true_q)
         # What a lost frame counts as: the ruler's reading of the last conditioning frame, the
         # recorded angles where the ruler lost that one too.
-        last = _read(clips.frames[:, n_cond - 1])
+        last = clips.read(clips.frames[:, n_cond - 1])
         self.last = np.where(np.isfinite(last), last, clips.state[:, n_cond - 1, :2])
         self.shown: list[np.ndarray] = []
 
@@ -101,13 +114,11 @@ class PredictionTask:
         tip = error_stats(np.linalg.norm(self.clips.tip_px(q) - self.true_tip, axis=-1), self.clips.size)
         tip.pop("mean_env_px")
         joints = _joint_error_deg(q, self.true_q)
+        names = self.clips.ruler.joints
         return {
             **tip,
-            "joint_error_deg": {
-                "shoulder": round(float(np.nanmean(joints[..., 0])), 3),
-                "wrist": round(float(np.nanmean(joints[..., 1])), 3),
-            },  # fmt: skip
-            "arm_lost": round(float(lost.mean()), 4),
+            "joint_error_deg": {name: round(float(np.nanmean(joints[..., i])), 3) for i, name in enumerate(names)},
+            f"{self.clips.ruler.body}_lost": round(float(lost.mean()), 4),
         }
 
     def start_state(self) -> dict:
@@ -116,7 +127,7 @@ class PredictionTask:
 
     def ruler(self) -> dict:
         """The ruler read on the true frames: its own error, the floor of every row."""
-        return self._row(_read(self.clips.frames[:, self.k : self.k + self.f]))
+        return self._row(self.clips.read(self.clips.frames[:, self.k : self.k + self.f]))
 
     def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
         """A model's row (maps: its MLP_lat; None for the supervised model)."""
@@ -127,13 +138,14 @@ class PredictionTask:
             preds.append(predict(model, maps, c.frames[sl, :k], c.torques[sl, k - 1 : end - 1], c.torques[sl, : k - 1]))
         pred = np.concatenate(preds)
         self.shown.append(pred[:STRIP_CLIPS])
-        return self._row(_read(pred))
+        return self._row(self.clips.read(pred))
 
 
-def markdown(rows: list[dict]) -> str:
+def markdown(rows: list[dict], ruler: TaskRuler) -> str:
     """The prediction table: fingertip error (px), joint errors (deg), frames the ruler lost."""
+    a, b = ruler.joints
     lines = [
-        "| Model | labels | fingertip error (px, mean ± std) | median | shoulder (deg) | wrist (deg) | arm lost |",
+        f"| Model | labels | fingertip error (px, mean ± std) | median | {a} (deg) | {b} (deg) | {ruler.body} lost |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -141,8 +153,8 @@ def markdown(rows: list[dict]) -> str:
         labels = "" if r.get("labeled") is None else str(r["labeled"])
         j = r["joint_error_deg"]
         lines.append(
-            f"| {name} | {labels} | {r['mean']:.2f} ± {r['std']:.2f} | {r['median']:.2f} | {j['shoulder']:.1f} | "
-            f"{j['wrist']:.1f} | {100 * r['arm_lost']:.1f}% |"
+            f"| {name} | {labels} | {r['mean']:.2f} ± {r['std']:.2f} | {r['median']:.2f} | {j[a]:.1f} | "
+            f"{j[b]:.1f} | {100 * r[f'{ruler.body}_lost']:.1f}% |"
         )
     return "\n".join(lines)
 
@@ -168,7 +180,7 @@ def evaluate_predict_dmc(
     device: str,
     strip: Path | None = None,
 ) -> dict:
-    """Table 1 in DeepMind Control's reacher: Start State, the ruler on the true frames, then one row
+    """Table 1 in a DeepMind Control task: Start State, the ruler on the true frames, then one row
     per checkpoint (default: the packaged dmc-reacher baseline, CLASP and supervised models)."""
     loaded = [load_predictor(spec, device, "video") for spec in checkpoints or packaged(PREDICT_DEFAULTS)]
     size = loaded[0][0].cfg.image_size
@@ -190,17 +202,19 @@ def evaluate_predict_dmc(
         "clips": len(clips.frames),
         "conditioning_frames": n_cond,
         "predicted_frames": n_future,
+        "task": dataset_task(data),
         "units": f"px of {size}-px frames; joint errors in degrees",
-        "ruler": "the arm's links fitted to its colour (perceive/dmc.py)",
+        "ruler": clips.ruler.source,
         "gap_closed": gap_closed(rows),
         "rows": rows,
-        "markdown": markdown(rows),
+        "markdown": markdown(rows, clips.ruler),
         **({"strip": str(strip)} if strip else {}),
     }
 
 
 def simulate(world: DMCWorld, state: np.ndarray, torques: np.ndarray) -> np.ndarray:
-    """The joint angles (T, 2) the simulator reaches applying `torques` (T, 2) from `state` (4,)."""
+    """The driven joints' angles (T, 2) the simulator reaches applying `torques` (T, 2) from `state`
+    (the world's layout: angles, then velocities)."""
     world.set_state(state)
     out = []
     for u in torques:
@@ -210,11 +224,11 @@ def simulate(world: DMCWorld, state: np.ndarray, torques: np.ndarray) -> np.ndar
 
 
 def transplant_pairs(clips: DMCClips, n: int, seed: int) -> list[tuple[int, int]]:
-    """n (donor, recipient) pairs of different clips, each recipient's arm at rest in its first frame
+    """n (donor, recipient) pairs of different clips, each recipient's body at rest in its first frame
     (one frame shows no velocity: from rest, the donor's torques say what happens)."""
-    rest = np.flatnonzero(np.abs(clips.state[:, 0, 2:]).max(1) < AT_REST)
+    rest = np.flatnonzero(np.abs(clips.velocities[:, 0]).max(1) < AT_REST)
     if len(rest) == 0:
-        raise ClaspError("no test clip starts with the arm at rest: transplant needs one as recipient")
+        raise ClaspError(f"no test clip starts with the {clips.ruler.body} at rest: transplant needs one as recipient")
     rng = np.random.default_rng(seed)
     pairs = []
     while len(pairs) < n:
@@ -279,8 +293,8 @@ def evaluate_transplant_dmc(
     seed: int = 0,
     strip: Path | None = None,
 ) -> dict:
-    """A donor clip's z onto an arm at rest: the fingertip against where the simulator takes that
-    arm with the donor's torques; and what z carries on the test clips' transitions."""
+    """A donor clip's z onto a body at rest: the fingertip against where the simulator takes that
+    body with the donor's torques; and what z carries on the test clips' transitions."""
     loaded = [load(spec, device, "latent") for spec in checkpoints or packaged(TRANSPLANT_DEFAULTS)]
     size = loaded[0][0].cfg.image_size
     for model, path in loaded:
@@ -307,7 +321,7 @@ def evaluate_transplant_dmc(
                 for i in progress_iter(range(0, len(pairs), 50), "transplanting")
             ]
         )
-        q = _read(out)
+        q = clips.read(out)
         lost = ~np.isfinite(q).all(-1)
         q = np.where(lost[..., None], start, q)
         name = checkpoint_name(path)
@@ -317,12 +331,13 @@ def evaluate_transplant_dmc(
             {
                 **model_row(name, model.cfg, None, str(path)),
                 **_tip_row(clips, q, true_tip, truth),
-                "arm_lost": round(float(lost.mean()), 4),
+                f"{clips.ruler.body}_lost": round(float(lost.mean()), 4),
                 "latent": {**report, **momentum_probes(model, mu, probes)},
             }
         )
-        panels += [(f"{name}: shoulder torque", pcs, probes["torques"][:, 0]),
-                   (f"{name}: wrist torque", pcs, probes["torques"][:, 1])]  # fmt: skip
+        panels += [
+            (f"{name}: {joint} torque", pcs, probes["torques"][:, i]) for i, joint in enumerate(clips.ruler.joints)
+        ]
         strips.append(out[:STRIP_CLIPS])
     if plot is not None:
         pca_figure(plot, panels, (-1.0, 1.0), unit="torque")
@@ -331,6 +346,7 @@ def evaluate_transplant_dmc(
         write_image(strip, clip_strip(clips.frames[donors[:STRIP_CLIPS], 1 : n_future + 1], strips, names, "donor"))
     return {
         "data": str(data),
+        "task": dataset_task(data),
         "pairs": len(pairs),
         "transplanted_frames": n_future,
         "truth": "the simulator: the recipient's state, the donor's torques",

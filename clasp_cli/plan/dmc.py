@@ -1,5 +1,5 @@
-"""Visual servoing in DeepMind Control's reacher (`clasp servo --dataset dmc`): bring the fingertip to
-where a goal image shows it. CEM plans over z (the labeled baselines: over torques), the cost is the
+"""Visual servoing in DeepMind Control (`clasp servo --dataset dmc`, the reacher or the finger): bring
+the fingertip to where a goal image shows it. CEM plans over z (the labeled baselines: over torques), the cost is the
 distance between the fingertips in the last predicted frame and in the goal (the ruler's),
 and the torques executed are MLP_act(z*), each held for the data's action repeat.
 """
@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.device import resolve_device
+from clasp_cli.errors import ClaspError
 from clasp_cli.model.checkpoint import read_config
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.maps import ActionMaps
+from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.plan.cem import CEMConfig, Planner, vector_range
 from clasp_cli.plan.features import Features
 from clasp_cli.sim.dmc import ACTION_REPEAT, CONTROL_SECONDS
@@ -26,16 +28,31 @@ STEP_PX = 2.4
 MAX_STEPS = 30
 
 
+# The packaged checkpoint each task plans with when none is given.
+DEFAULT_CHECKPOINTS = {"reacher-easy": "dmc-reacher-clasp"}
+
+
+def default_dmc_checkpoint(task: str) -> str:
+    """The packaged checkpoint that plans in `task`; a clear error where none ships."""
+    if task not in DEFAULT_CHECKPOINTS:
+        raise ClaspError(
+            f"no packaged checkpoint plans in {task}: give --checkpoint RUN/last, a model trained on "
+            f"`clasp gen-data --dataset dmc --task {task}`"
+        )
+    return DEFAULT_CHECKPOINTS[task]
+
+
 def torque_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
     """The per-torque bounds a checkpoint was grounded (or trained) on."""
-    return vector_range(doc, "the reacher's torques", "dmc-reacher-clasp")
+    return vector_range(doc, "DeepMind Control's torques", "dmc-reacher-clasp")
 
 
 def dmc_planner(
-    model: CLASP | ForwardInverse, maps: ActionMaps | None, doc: dict, cfg: CEMConfig, device: str
+    model: CLASP | ForwardInverse, maps: ActionMaps | None, doc: dict, cfg: CEMConfig, device: str, task: str
 ) -> Planner:
-    """The CEM planner with the fingertip cost, over the torques the checkpoint knows."""
-    return Planner(model, maps, Features("fingertip", model).to(resolve_device(device)), cfg, torque_range(doc))
+    """The CEM planner with the task's fingertip cost, over the torques the checkpoint knows."""
+    cost = Features(task_ruler(task).cost, model).to(resolve_device(device))
+    return Planner(model, maps, cost, cfg, torque_range(doc))
 
 
 def checkpoint_repeat(path: Path) -> tuple[int, str | None]:

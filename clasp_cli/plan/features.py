@@ -8,7 +8,8 @@ predicted frame and of the goal (paper App. C uses VGG16).
 - `agent`: PushT's agent position, read by its colour detector (perceive/pusht.py); the cost is then
   the distance between the positions in px, and a frame that lost the agent costs the frame's side;
 - `fingertip`: DeepMind Control reacher's fingertip, where the ruler's fit of the arm puts it
-  (perceive/dmc.py; 15 ms a frame), the same way.
+  (perceive/dmc.py; 15 ms a frame), the same way; `finger`: finger-turn_easy's fingertip, where
+  its ruler's fit of the finger puts it (perceive/finger.py).
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.tensors import to_frames
-from clasp_cli.perceive.dmc import read_fingertip
+from clasp_cli.perceive.dmc_rulers import RULERS
 from clasp_cli.perceive.pusht import detect_agent
 
 VGG16_LAYERS = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M")
 # Costs that are a distance between positions a detector reads (px), by name.
-POSITIONS = {"agent": detect_agent, "fingertip": read_fingertip}
+POSITIONS = {"agent": detect_agent, **{r.cost: r.read_tip for r in RULERS.values()}}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -83,7 +84,7 @@ class Features(nn.Module):
             self.register_buffer("mean", torch.tensor(IMAGENET_MEAN)[:, None, None])
             self.register_buffer("std", torch.tensor(IMAGENET_STD)[:, None, None])
         elif kind not in ("pixels", *POSITIONS):
-            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, agent, fingertip or vgg16:PATH")
+            raise ClaspError(f"unknown cost {kind!r}: choose encoder, pixels, {', '.join(POSITIONS)} or vgg16:PATH")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.kind == "encoder":
