@@ -164,16 +164,22 @@ def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(t
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "d").exists()
 
 
-def test_the_tables_and_servo_run_from_the_cli(dmc: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("CLASP_HOME", str(tmp_path / "home"))
+def _two_models(data: Path, tmp_path: Path) -> dict[str, Path]:
+    """CLASP, grounded by a map, and the supervised model, one step each on `data`: their run folders."""
     runs = {}
     for model in ("clasp", "supervised"):
         out = runs[model] = tmp_path / model
-        res = run("train", "--dataset", "lerobot", "--data", dmc, "--out", out, "--model", model, "--output", "draw",
+        res = run("train", "--dataset", "lerobot", "--data", data, "--out", out, "--model", model, "--output", "draw",
                   "--steps", 1, "--batch-size", 2)  # fmt: skip
         assert res.exit_code == 0, res.output
-    res = run("fit-map", "--checkpoint", runs["clasp"] / "last", "--data", dmc, "--map-steps", 10, "--heldout", 2)
+    res = run("fit-map", "--checkpoint", runs["clasp"] / "last", "--data", data, "--map-steps", 10, "--heldout", 2)
     assert res.exit_code == 0, res.output
+    return runs
+
+
+def test_the_tables_and_servo_run_from_the_cli(dmc: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CLASP_HOME", str(tmp_path / "home"))
+    runs = _two_models(dmc, tmp_path)
     ckpts = [a for m in ("clasp", "supervised") for a in ("--checkpoint", runs[m] / "last")]
     res = run("predict", "--dataset", "dmc", "--data", dmc, *ckpts, "--sequences", 2, "--strip", tmp_path / "s.png")
     assert res.exit_code == 0, res.output
@@ -215,14 +221,7 @@ def test_the_fingers_tables_and_servo_read_the_finger(tmp_path: Path) -> None:
     res = run("gen-data", "--dataset", "dmc", "--task", "finger-turn_easy", "--out", data, "--train", 3, "--test", 2,
               "--seq-len", 25, "--workers", 1, "--codec", "h264")  # fmt: skip
     assert res.exit_code == 0, res.output
-    runs = {}
-    for model in ("clasp", "supervised"):
-        out = runs[model] = tmp_path / model
-        res = run("train", "--dataset", "lerobot", "--data", data, "--out", out, "--model", model, "--output", "draw",
-                  "--steps", 1, "--batch-size", 2)  # fmt: skip
-        assert res.exit_code == 0, res.output
-    res = run("fit-map", "--checkpoint", runs["clasp"] / "last", "--data", data, "--map-steps", 10, "--heldout", 2)
-    assert res.exit_code == 0, res.output
+    runs = _two_models(data, tmp_path)
     ckpts = [a for m in ("clasp", "supervised") for a in ("--checkpoint", runs[m] / "last")]
     res = run("predict", "--dataset", "dmc", "--data", data, *ckpts, "--sequences", 2)
     assert res.exit_code == 0, res.output
