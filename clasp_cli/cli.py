@@ -120,6 +120,7 @@ LIMITS: dict[str, Limit] = {
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
+    "z_dim": Limit(1, 256),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
     "seed": Limit(0, 2**32 - 1),
@@ -544,6 +545,9 @@ def train_cmd(
             "image; default: carry for video clasp did not draw).",
         ),
     ] = None,
+    z_dim: Annotated[
+        Optional[int], typer.Option(metavar="N", help="clasp, baseline: the size of z (default: 10, the paper's).")
+    ] = None,
     move_kernels: Annotated[
         Optional[int],
         typer.Option(
@@ -622,6 +626,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
+            z_dim=z_dim,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

@@ -134,6 +134,8 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
         "100",
         "--move-kernels",
         "3",
+        "--z-dim",
+        "4",
         "--posterior-shifts",
         "--shift-votes",
         "--vote-weights",
@@ -147,7 +149,7 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     assert (m["beta_z"], m["beta_nu"], m["kind"], m["skips"]) == (0.5, 0.25, "baseline", True)
     assert m["comp_indicator"] is True and m["teacher_posterior"] is False  # the paper's objective
     assert (m["move_kernels"], m["posterior_shifts"], m["shift_votes"], m["vote_weights"]) == (3, True, True, True)
-    assert (m["output"], m["rigid_carry"]) == ("carry", True)
+    assert (m["output"], m["rigid_carry"], m["z_dim"]) == ("carry", True, 4)
     assert (t["steps"], t["batch_size"], t["lr"], t["lr_drop_step"]) == (1, 2, 0.001, 60)
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(
