@@ -157,7 +157,7 @@ def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(t
     res = run("servo", "--goal", tmp_path / "g.png", "--task", "reacher-easy")
     assert res.exit_code == 2 and "--task is DeepMind Control's" in res.output
     res = run("servo", "--dataset", "dmc", "--episodes", 1, "--task", "finger-turn_easy")
-    assert res.exit_code == 2 and "no packaged checkpoint plans in finger-turn_easy" in res.output
+    assert res.exit_code == 2 and "no packaged checkpoint learned finger-turn_easy" in res.output
     monkeypatch.setenv("MUJOCO_GL", "nonexistent")
     res = run("gen-data", "--dataset", "dmc", "--out", tmp_path / "d", "--train", 1, "--test", 1)
     assert res.exit_code == 2 and "MuJoCo cannot render headless here (MUJOCO_GL=nonexistent)" in res.output
@@ -230,6 +230,8 @@ def test_the_fingers_tables_and_servo_read_the_finger(tmp_path: Path) -> None:
     assert set(doc["rows"][0]["joint_error_deg"]) == {"proximal", "distal"} and "finger_lost" in doc["rows"][0]
     assert doc["rows"][1]["median"] < 1.5  # the ruler on the true frames
     assert "| proximal (deg) | distal (deg) | finger lost |" in doc["markdown"]
+    res = run("predict", "--dataset", "dmc", "--data", data, "--sequences", 2)  # the packaged ones are the reacher's
+    assert res.exit_code == 2 and "no packaged checkpoint learned finger-turn_easy" in res.output
     res = run("transplant", "--dataset", "dmc", "--data", data, "--checkpoint", runs["clasp"] / "last",
               "--sequences", 3)  # fmt: skip
     assert res.exit_code == 0, res.output

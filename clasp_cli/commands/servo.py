@@ -1,6 +1,7 @@
 """`clasp servo`: plan to a goal image, in the simulated reacher (`--goal`), PushT (`--dataset
-pusht`) or DeepMind Control (`--dataset dmc`: the reacher or the finger): read the goal and start images, decide where the episode starts and how many steps the
-goal needs, run the planner, write the executed video and the plan figure."""
+pusht`) or DeepMind Control (`--dataset dmc`: the reacher or the finger): read the goal and start
+images, decide where the episode starts and how many steps the goal needs, run the planner, write
+the executed video and the plan figure."""
 
 from __future__ import annotations
 
@@ -12,12 +13,12 @@ import numpy as np
 from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.media import fit_size, label_grid, read_frames, write_image, write_video
-from clasp_cli.model.store import load_predictor
+from clasp_cli.model.store import check_packaged_task, load_predictor
 from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.perceive.pusht import detect_agent, estimate_block_pose, to_px, to_world
 from clasp_cli.perceive.reacher import checkpoint_detector, detect_angle
 from clasp_cli.plan.cem import CEMConfig, Planner
-from clasp_cli.plan.dmc import checkpoint_repeat, default_dmc_checkpoint, dmc_planner, dmc_steps
+from clasp_cli.plan.dmc import checkpoint_repeat, dmc_planner, dmc_steps
 from clasp_cli.plan.features import Features
 from clasp_cli.plan.pusht import move_range, pusht_planner, pusht_steps
 from clasp_cli.plan.servo import angular_distance, control_steps, held_out_scene, plan_figure, servo
@@ -235,7 +236,9 @@ def servo_dmc_files(
     body's), with the driven joints put where the start image shows them, at rest, when one is
     given; write the executed video (and the plan figure)."""
     ruler = task_ruler(task)
-    model, maps, path, doc = load_predictor(checkpoint or default_dmc_checkpoint(task), device)
+    if checkpoint is None:
+        check_packaged_task(task)
+    model, maps, path, doc = load_predictor(checkpoint or "dmc-reacher-clasp", device)
     size = model.cfg.image_size
     notes = list(doc["notes"])
     goal_img = fit_size(read_frames(goal)[-1:], size, "goal", notes)[0]

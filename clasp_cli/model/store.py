@@ -66,6 +66,20 @@ def packaged(names: tuple[str, ...]) -> list[Path]:
     return found
 
 
+# The DeepMind Control task whose checkpoints ship (dmc-reacher-*): another task's are the user's own.
+PACKAGED_DMC_TASK = "reacher-easy"
+
+
+def check_packaged_task(task: str) -> None:
+    """Refuse, in one line, to fall back on the packaged DeepMind Control checkpoints for a task they
+    did not learn."""
+    if task != PACKAGED_DMC_TASK:
+        raise ClaspError(
+            f"no packaged checkpoint learned {task}: give --checkpoint RUN/last, a model trained on "
+            f"`clasp gen-data --dataset dmc --task {task}`"
+        )
+
+
 def checkpoint_name(path: Path) -> str:
     """A checkpoint's name in tables: its folder, or the run folder of a run's last/."""
     return path.parent.name if path.name == "last" else path.name

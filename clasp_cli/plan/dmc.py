@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from clasp_cli.device import resolve_device
-from clasp_cli.errors import ClaspError
 from clasp_cli.model.checkpoint import read_config
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.forward_inverse import ForwardInverse
@@ -26,20 +25,6 @@ from clasp_cli.sim.dmc import ACTION_REPEAT, CONTROL_SECONDS
 # (3.2 px at the default repeat), the part of it the torques steer rather than the momentum.
 STEP_PX = 2.4
 MAX_STEPS = 30
-
-
-# The packaged checkpoint each task plans with when none is given.
-DEFAULT_CHECKPOINTS = {"reacher-easy": "dmc-reacher-clasp"}
-
-
-def default_dmc_checkpoint(task: str) -> str:
-    """The packaged checkpoint that plans in `task`; a clear error where none ships."""
-    if task not in DEFAULT_CHECKPOINTS:
-        raise ClaspError(
-            f"no packaged checkpoint plans in {task}: give --checkpoint RUN/last, a model trained on "
-            f"`clasp gen-data --dataset dmc --task {task}`"
-        )
-    return DEFAULT_CHECKPOINTS[task]
 
 
 def torque_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
