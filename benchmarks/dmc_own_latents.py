@@ -19,7 +19,6 @@ import torch
 from clasp_cli.eval.dmc_tables import open_dmc
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.inference import transplant
-from clasp_cli.perceive.dmc import read_joints
 
 COND, FUTURE = 5, 10
 
@@ -37,7 +36,7 @@ def main() -> None:
         _, clips = open_dmc(args.data, model.cfg.image_size, args.clips)
         frames = clips.frames[:, : COND + FUTURE]
         pred = transplant(model, frames[:, COND - 1 :], frames[:, :COND])
-        joints = read_joints(pred.reshape(-1, *pred.shape[2:])).reshape(*pred.shape[:2], 2)
+        joints = clips.read(pred)  # the ruler of the task the data was made in
         true = clips.tip_px(clips.state[:, COND : COND + FUTURE, :2])
         start = np.linalg.norm(clips.tip_px(clips.state[:, COND - 1 : COND, :2]) - true, axis=-1)
         found = np.isfinite(joints[..., 0])

@@ -13,7 +13,7 @@ import numpy as np
 from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.media import fit_size, label_grid, read_frames, write_image, write_video
-from clasp_cli.model.store import check_packaged_task, load_predictor
+from clasp_cli.model.store import dmc_checkpoints, load_predictor
 from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.perceive.pusht import detect_agent, estimate_block_pose, to_px, to_world
 from clasp_cli.perceive.reacher import checkpoint_detector, detect_angle
@@ -236,9 +236,8 @@ def servo_dmc_files(
     body's), with the driven joints put where the start image shows them, at rest, when one is
     given; write the executed video (and the plan figure)."""
     ruler = task_ruler(task)
-    if checkpoint is None:
-        check_packaged_task(task)
-    model, maps, path, doc = load_predictor(checkpoint or "dmc-reacher-clasp", device)
+    spec = checkpoint or dmc_checkpoints(None, task, ("dmc-reacher-clasp",))[0]
+    model, maps, path, doc = load_predictor(spec, device)
     size = model.cfg.image_size
     notes = list(doc["notes"])
     goal_img = fit_size(read_frames(goal)[-1:], size, "goal", notes)[0]

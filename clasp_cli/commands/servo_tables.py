@@ -12,7 +12,7 @@ from clasp_cli.device import resolve_device
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.plots import efficiency_figure
 from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
-from clasp_cli.model.store import check_packaged_task, checkpoint_name, load_predictor, packaged
+from clasp_cli.model.store import checkpoint_name, dmc_checkpoints, load_predictor, packaged
 from clasp_cli.perceive.dmc_rulers import task_ruler
 from clasp_cli.perceive.pusht import to_px
 from clasp_cli.plan.cem import CEMConfig, Planner
@@ -184,9 +184,7 @@ def evaluate_servo_dmc(
     gen-data makes them), and the final distance of the true fingertip to the goal's (px). The
     packaged checkpoints are the reacher's: another task's are given."""
     ruler = task_ruler(task)
-    if not checkpoints:
-        check_packaged_task(task)
-    loaded = [load_predictor(spec, device) for spec in checkpoints or packaged(DMC_SERVO_DEFAULTS)]
+    loaded = [load_predictor(spec, device) for spec in dmc_checkpoints(checkpoints, task, DMC_SERVO_DEFAULTS)]
     for *_, doc in loaded:
         torque_range(doc)  # DeepMind Control checkpoints only, before any episode is run
     sizes = {m.cfg.image_size for m, *_ in loaded}

@@ -27,7 +27,7 @@ from clasp_cli.media import write_image
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.inference import predict, read_latents, transplant
 from clasp_cli.model.maps import ActionMaps
-from clasp_cli.model.store import check_packaged_task, check_size, checkpoint_name, load, load_predictor, packaged
+from clasp_cli.model.store import check_size, checkpoint_name, dmc_checkpoints, load, load_predictor
 from clasp_cli.model.tensors import to_tensor
 from clasp_cli.perceive.dmc_rulers import TaskRuler, task_ruler
 from clasp_cli.progress import progress_iter
@@ -182,9 +182,8 @@ def evaluate_predict_dmc(
 ) -> dict:
     """Table 1 in a DeepMind Control task: Start State, the ruler on the true frames, then one row
     per checkpoint (default: the packaged dmc-reacher baseline, CLASP and supervised models)."""
-    if not checkpoints:
-        check_packaged_task(dataset_task(data))
-    loaded = [load_predictor(spec, device, "video") for spec in checkpoints or packaged(PREDICT_DEFAULTS)]
+    specs = dmc_checkpoints(checkpoints, dataset_task(data), PREDICT_DEFAULTS)
+    loaded = [load_predictor(spec, device, "video") for spec in specs]
     size = loaded[0][0].cfg.image_size
     for model, _, path, _ in loaded:
         check_size(size, model, path)
@@ -297,9 +296,9 @@ def evaluate_transplant_dmc(
 ) -> dict:
     """A donor clip's z onto a body at rest: the fingertip against where the simulator takes that
     body with the donor's torques; and what z carries on the test clips' transitions."""
-    if not checkpoints:
-        check_packaged_task(dataset_task(data))
-    loaded = [load(spec, device, "latent") for spec in checkpoints or packaged(TRANSPLANT_DEFAULTS)]
+    loaded = [
+        load(spec, device, "latent") for spec in dmc_checkpoints(checkpoints, dataset_task(data), TRANSPLANT_DEFAULTS)
+    ]
     size = loaded[0][0].cfg.image_size
     for model, path in loaded:
         check_size(size, model, path)

@@ -70,14 +70,17 @@ def packaged(names: tuple[str, ...]) -> list[Path]:
 PACKAGED_DMC_TASK = "reacher-easy"
 
 
-def check_packaged_task(task: str) -> None:
-    """Refuse, in one line, to fall back on the packaged DeepMind Control checkpoints for a task they
-    did not learn."""
+def dmc_checkpoints(given: list[str] | None, task: str, names: tuple[str, ...]) -> list[str | Path]:
+    """The checkpoints given, or else those of the named packaged DeepMind Control ones that are
+    installed; for another task than the one they learned, a one-line refusal instead."""
+    if given:
+        return list(given)
     if task != PACKAGED_DMC_TASK:
         raise ClaspError(
             f"no packaged checkpoint learned {task}: give --checkpoint RUN/last, a model trained on "
             f"`clasp gen-data --dataset dmc --task {task}`"
         )
+    return list(packaged(names))
 
 
 def checkpoint_name(path: Path) -> str:
