@@ -32,6 +32,8 @@ def main() -> None:
     p.add_argument("--clips", type=int, default=None, help="test clips (default: all)")
     args = p.parse_args()
     _, clips = open_dmc(args.data, 64, args.clips)
+    if clips.ruler.body != "arm":
+        raise SystemExit(f"{args.data} is not reacher-easy's: its ruler's benchmark is benchmarks/finger_ruler.py")
     frames = clips.frames.reshape(-1, 64, 64, 3)
     q = clips.state[..., :2].reshape(-1, 2)
     truth = to_px(fingertip(q), 64)
