@@ -155,8 +155,11 @@ def test_the_world_starts_where_asked_and_moves_by_displacements() -> None:
         body = world.env.unwrapped.block
         assert np.allclose(world.state, [100, 120]) and np.allclose([*body.position, body.angle], [300, 250, 1.0])
         before = world.state
-        after = world.step(np.array([40.0, 0.0]))
-        assert 5 < after[0] - before[0] <= 40 and abs(after[1] - before[1]) < 1  # the PD lags behind its target
+        after = world.command(np.array([40.0, 0.0]))
+        assert 5 < after[0] - before[0] < 20 and abs(after[1] - before[1]) < 1  # the PD lags behind its target
+        for move in ([30.0, -10.0], [-25.0, 15.0]):  # moving now: its velocity carries it on
+            before = world.state
+            assert np.allclose(world.step(np.array(move)) - before, move, atol=0.01)  # a displacement, as planned
         assert world.render().shape == (64, 64, 3)
 
 

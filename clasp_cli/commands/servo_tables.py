@@ -136,7 +136,7 @@ def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMC
             world.reset(s)
             for _ in range(cfg.steps):
                 heading = rng.uniform(0, 2 * np.pi)
-                world.step(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
+                world.command(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
             random_final.append(world.state)
         rows = [
             {"row": "Start Position", **distance_stats([float(np.linalg.norm(g - st)) for _, st, g, _ in setups])},

@@ -1,7 +1,8 @@
 """Visual servoing in PushT (`clasp servo --dataset pusht`): move the agent to where a goal image shows
 it. CEM plans over z (the labeled baselines: over moves), the cost is the distance between the
 agent's positions in the last predicted frame and in the goal (its colour detector), and the move
-executed is MLP_act(z*): the agent is commanded to its position plus that displacement.
+executed is MLP_act(z*), a displacement of the agent: the world commands the target from which the
+env's PD control moves it that far (PushTWorld.step).
 """
 
 from __future__ import annotations

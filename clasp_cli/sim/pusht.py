@@ -11,6 +11,8 @@ end effector's position).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from clasp_cli.errors import ClaspError
@@ -133,12 +135,40 @@ class PushTWorld:
         """The current frame, (size, size, 3) uint8."""
         return letterbox(np.asarray(self._obs["pixels"]), self.size)
 
-    def step(self, move: np.ndarray) -> np.ndarray:
-        """Command the agent to its position + `move` (env units, kept inside the walls); returns
-        where it got to in one control step (its PD control lags behind the target)."""
-        target = np.clip(self.state + np.asarray(move, np.float64), 10, WORLD_PX - 10)
+    def command(self, offset: np.ndarray) -> np.ndarray:
+        """Command the agent to its position + `offset` (env units, kept inside the walls), as the
+        training data's policy does; returns where it got to in one control step (its PD control
+        lags behind the target)."""
+        target = np.clip(self.state + np.asarray(offset, np.float64), 10, WORLD_PX - 10)
         self._obs, *_ = self.env.step(target)
         return self.state
+
+    def step(self, move: np.ndarray) -> np.ndarray:
+        """Move the agent by `move` (env units) in one control step: the displacement the models'
+        moves are (`delta:observation.state`), not the target the env is commanded with. The target
+        is the one from which the env's PD control, at the agent's velocity, moves it by `move` (a
+        third of the way to it from rest); the T or a wall may stop it short. Returns where it got
+        to."""
+        gain, carry = self._response
+        velocity = np.asarray(self.env.unwrapped.agent.velocity, np.float64)
+        return self.command((np.asarray(move, np.float64) - carry * velocity) / gain)
+
+    @functools.cached_property
+    def _response(self) -> tuple[float, float]:
+        """How far one control step moves the free agent: gain·(target − position) + carry·velocity.
+        gym-pusht's agent is kinematic: each of its physics steps sets v += dt·(k_p·(target − p) −
+        k_v·v), then p += dt·v, a linear map of (target − p, v) whose two coefficients are these."""
+        env = self.env.unwrapped
+        steps = int(round(1 / (env.dt * env.control_hz)))
+
+        def moved(offset: float, velocity: float) -> float:
+            p, v = 0.0, velocity
+            for _ in range(steps):
+                v += env.dt * (env.k_p * (offset - p) - env.k_v * v)
+                p += env.dt * v
+            return p
+
+        return moved(1.0, 0.0), moved(0.0, 1.0)
 
     def wander(self, seed: int, steps: int) -> None:
         """`steps` random moves from the current state, of the training data's sizes, in a slowly
@@ -147,7 +177,7 @@ class PushTWorld:
         heading = rng.uniform(0, 2 * np.pi)
         for _ in range(steps):
             heading += rng.normal(0, 0.5)
-            self.step(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
+            self.command(np.array([np.cos(heading), np.sin(heading)]) * STEP_PX * rng.uniform(0.3, 1.0))
 
     def close(self) -> None:
         self.env.close()
