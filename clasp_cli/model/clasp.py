@@ -22,6 +22,7 @@ from clasp_cli.model.networks import (
     Decoder,
     Encoder,
     GaussianMLP,
+    Keypoints,
     LSTMStack,
     PixelMover,
     kl_std_normal,
@@ -33,6 +34,10 @@ from clasp_cli.model.networks import (
 # learning rate a step, so at 1 a weight changed by under 10% in 250 steps on PushT (the agent's
 # pixels 1.14, the others 1.08); a weight must be able to fall by e^-4 within a few hundred.
 VOTE_WEIGHT_GAIN = 10.0
+# The keypoints' logits, likewise: the agent's kind must outweigh the rest of the frame (its 12 of
+# 4,096 pixels in PushT) by e^6 within a few hundred steps. Their moves are read in units of this
+# many px, about one move of a small agent, so that q(z) sees them at unit scale.
+KEYPOINT_GAIN, KEYPOINT_PX = 10.0, 4.0
 
 
 class Conditioning(NamedTuple):
@@ -83,6 +88,9 @@ class CLASP(WorldModel):
             )
             reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
+            reads += 2 * cfg.keypoints
+            if cfg.keypoints:
+                self.keypoints = Keypoints(cfg.keypoints, cfg.image_size, KEYPOINT_PX, KEYPOINT_GAIN)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -174,6 +182,9 @@ class CLASP(WorldModel):
             else:
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
+        if self.cfg.keypoints:
+            where = self.keypoints(frames.flatten(0, 1)).view(b, t, -1)  # every frame once
+            feats.append((where[:, 1:] - where[:, :-1]).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

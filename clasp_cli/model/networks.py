@@ -222,6 +222,29 @@ class PixelMover(nn.Module):
         return mask
 
 
+class Keypoints(nn.Module):
+    """Where each of `kinds` learned kinds of pixel is in a frame: the mean position of a spatial
+    softmax over per-pixel logits read from each pixel's 3×3 neighbourhood (after Finn et al.'s deep
+    spatial autoencoders). The logits start at 0, so every kind starts as the whole frame, centred:
+    what a kind becomes is what q(z) needs to read of the move. Positions in px from the centre,
+    divided by `scale`."""
+
+    def __init__(self, kinds: int, image_size: int, scale: float, gain: float, hidden: int = 16) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Conv2d(3, hidden, 3, 1, 1), nn.ReLU(), nn.Conv2d(hidden, kinds, 1))
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+        self.gain = gain  # Adam moves a weight by about the learning rate a step: the logits need room
+        c = (torch.arange(image_size, dtype=torch.float32) - (image_size - 1) / 2) / scale
+        ys, xs = torch.meshgrid(c, c, indexing="ij")
+        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], -1), persistent=False)  # (S², 2)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """frames (N, 3, S, S) → each kind's position (N, kinds, 2), (x, y)."""
+        weights = (self.gain * self.net(frames.float())).flatten(2).softmax(-1)  # (N, kinds, S²)
+        return weights @ self.grid
+
+
 def mlp(sizes: list[int]) -> nn.Sequential:
     """Linear layers with leaky ReLU between them (none after the last)."""
     layers: list[nn.Module] = []
