@@ -6,7 +6,7 @@ python benchmarks/pusht_keypoints.py --data DIR --checkpoint RUN/last [--checkpo
 
 Over the consecutive frame pairs of the first test clips (10 a clip), at the model's size. Prints
 JSON per checkpoint and kind: `agent_mass` (the mean share of the kind's weight on pixels of the
-agent's colour; 12 of 4,096 pixels are the agent's), `r2_agent_move` and `r2_block_move` (linear
+agent's colour, in the later frame of each pair; the kinds weigh only the pixels near the change), `r2_agent_move` and `r2_block_move` (linear
 R² of the agent's displacement, and of the T's centroid's, from the kind's move), and `gain`
 (the slope of the agent's displacement in px on the kind's move in px: 1 when it is the agent).
 """
@@ -22,6 +22,7 @@ from clasp_cli.eval.latent import linear_r2
 from clasp_cli.eval.pusht_tables import open_pusht
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.clasp import KEYPOINT_PX
+from clasp_cli.model.motion import keypoint_region
 from clasp_cli.model.tensors import to_tensor
 from clasp_cli.perceive.pusht import agent_colour, detect_block, to_px
 
@@ -32,12 +33,15 @@ FRAMES = 11  # the first 11 frames of a clip: 10 pairs
 def measure(model: torch.nn.Module, frames: np.ndarray, moves: np.ndarray) -> list[dict]:
     """Per kind, over the pairs of frames (N, T, S, S, 3) and the agent's moves (N, T-1, 2), env px."""
     n, t, s = frames.shape[:3]
-    flat = to_tensor(frames).flatten(0, 1)
-    where = model.keypoints(flat).view(n, t, -1, 2).numpy() * KEYPOINT_PX  # px from the centre
-    weights = (model.keypoints.gain * model.keypoints.net(flat.float())).flatten(2).softmax(-1).numpy()
-    agent = (agent_colour(frames) > 0.5).reshape(n * t, 1, s * s)
-    mass = (weights * agent).sum(-1).mean(0)  # (kinds,)
-    moved = (where[:, 1:] - where[:, :-1]).reshape(n * (t - 1), -1, 2)
+    x = to_tensor(frames)
+    kp = model.keypoints
+    scores = kp.scores(x.flatten(0, 1)).view(n, t, -1, s * s)
+    cur, prev = x[:, 1:].flatten(0, 1), x[:, :-1].flatten(0, 1)
+    near = keypoint_region(cur, prev)
+    cur_s, prev_s = scores[:, 1:].flatten(0, 1), scores[:, :-1].flatten(0, 1)
+    moved = (kp(cur_s, prev_s, near) * KEYPOINT_PX).numpy()  # (pairs, kinds, 2) px
+    agent = torch.from_numpy(agent_colour(frames[:, 1:]) > 0.5).reshape(-1, 1, s * s)
+    mass = (kp.weights(cur_s, near) * agent).sum(-1).mean(0)  # (kinds,), in the later frame of each pair
     agent_move = to_px(moves.reshape(-1, 2), s)
     block = detect_block(frames.reshape(n * t, s, s, 3)).reshape(n, t, 2)
     block_move = (block[:, 1:] - block[:, :-1]).reshape(-1, 2)

@@ -16,7 +16,14 @@ from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
-from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs, shift_votes
+from clasp_cli.model.motion import (
+    changed_pixels,
+    keypoint_region,
+    motion_weights,
+    reconstruction,
+    shift_costs,
+    shift_votes,
+)
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -91,6 +98,7 @@ class CLASP(WorldModel):
             reads += 2 * cfg.keypoints
             if cfg.keypoints:
                 self.keypoints = Keypoints(cfg.keypoints, cfg.image_size, KEYPOINT_PX, KEYPOINT_GAIN)
+                self.keypoints_shape = (cfg.keypoints, cfg.image_size**2)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -183,8 +191,11 @@ class CLASP(WorldModel):
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         if self.cfg.keypoints:
-            where = self.keypoints(frames.flatten(0, 1)).view(b, t, -1)  # every frame once
-            feats.append((where[:, 1:] - where[:, :-1]).to(g.dtype))
+            scores = self.keypoints.scores(frames.flatten(0, 1)).view(b, t, *self.keypoints_shape)  # each frame once
+            cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
+            near = keypoint_region(cur, prev)
+            moved = self.keypoints(scores[:, 1:].flatten(0, 1), scores[:, :-1].flatten(0, 1), near)
+            feats.append(moved.view(b, t - 1, -1).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

@@ -223,26 +223,42 @@ class PixelMover(nn.Module):
 
 
 class Keypoints(nn.Module):
-    """Where each of `kinds` learned kinds of pixel is in a frame: the mean position of a spatial
-    softmax over per-pixel logits read from each pixel's 3×3 neighbourhood (after Finn et al.'s deep
-    spatial autoencoders). The logits start at 0, so every kind starts as the whole frame, centred:
-    what a kind becomes is what q(z) needs to read of the move. Positions in px from the centre,
-    divided by `scale`."""
+    """How far each of `kinds` learned kinds of pixel moved between two frames: a small network
+    scores every pixel from its 3×3 neighbourhood, a spatial softmax over the pixels near those that
+    changed turns each kind's scores into weights, and a kind's position in a frame is its weights'
+    mean of the pixels' coordinates (after Finn et al.'s deep spatial autoencoders). The scores start
+    at 0, so every kind starts as the changed region's centre in both frames, and moves by nothing.
+
+    Only the pixels near the change count: over the whole frame, a kind's gradient at a pixel is in
+    proportion to its weight there, so the first kinds to be learned are of what covers the most
+    pixels that change (a pushed T, not the agent that pushes it), and once a kind is there nothing
+    draws it to a smaller body (docs/experiments.md). Moves in px divided by `scale`."""
 
     def __init__(self, kinds: int, image_size: int, scale: float, gain: float, hidden: int = 16) -> None:
         super().__init__()
         self.net = nn.Sequential(nn.Conv2d(3, hidden, 3, 1, 1), nn.ReLU(), nn.Conv2d(hidden, kinds, 1))
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
-        self.gain = gain  # Adam moves a weight by about the learning rate a step: the logits need room
+        self.gain = gain  # Adam moves a weight by about the learning rate a step: the scores need room
         c = (torch.arange(image_size, dtype=torch.float32) - (image_size - 1) / 2) / scale
         ys, xs = torch.meshgrid(c, c, indexing="ij")
         self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], -1), persistent=False)  # (S², 2)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """frames (N, 3, S, S) → each kind's position (N, kinds, 2), (x, y)."""
-        weights = (self.gain * self.net(frames.float())).flatten(2).softmax(-1)  # (N, kinds, S²)
-        return weights @ self.grid
+    def scores(self, frames: torch.Tensor) -> torch.Tensor:
+        """Every pixel's score for each kind: frames (N, 3, S, S) → (N, kinds, S²)."""
+        return (self.gain * self.net(frames.float())).flatten(2)
+
+    def weights(self, scores: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
+        """Each kind's weights over the pixels (N, kinds, S²), from its scores and where the pair
+        changed (N, 1, S, S), bool; a pair with no change weighs the whole frame."""
+        near = near.flatten(2)
+        near = near | ~near.any(-1, keepdim=True)
+        return scores.masked_fill(~near, float("-inf")).softmax(-1)
+
+    def forward(self, cur: torch.Tensor, prev: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
+        """Each kind's move (N, kinds, 2), (x, y), from the scores of a pair's two frames (N, kinds,
+        S²) and where it changed (N, 1, S, S), bool."""
+        return (self.weights(cur, near) - self.weights(prev, near)) @ self.grid
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
