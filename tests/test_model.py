@@ -510,7 +510,7 @@ def test_keypoints_start_still_find_a_kind_of_pixel_near_the_change_and_learn_in
         first.weight.zero_()
         first.bias.zero_()
         first.weight[0, 2, 1, 1], first.weight[0, 0, 1, 1] = 1.0, -1.0
-        last.weight[0, 0] = 2.0
+        last.weight[0, 0], last.bias[0] = 2.0, -1.0  # the rest of the pixels left to the other kinds
     moved = kp(kp.scores(cur), kp.scores(prev), near)[0, 0] * KEYPOINT_PX
     assert torch.allclose(moved, torch.tensor([3.0, 2.0]), atol=0.1)
     fresh = CLASP(cfg)

@@ -93,7 +93,8 @@ class CLASP(WorldModel):
             self.pair_encoder = (
                 Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
             )
-            reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
+            motion_only = cfg.posterior_shifts or cfg.keypoints  # q(z) reads motion in place of the encodings
+            reads = cfg.g_dim if cfg.posterior_frames else 0 if motion_only else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
             reads += 2 * cfg.keypoints
             if cfg.keypoints:
@@ -178,7 +179,7 @@ class CLASP(WorldModel):
         if self.pair_encoder is not None:
             pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
             feats.append(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
-        elif not self.cfg.posterior_shifts:
+        elif not (self.cfg.posterior_shifts or self.cfg.keypoints):
             feats.append(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
         if self.cfg.posterior_shifts:
             cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)

@@ -224,15 +224,17 @@ class PixelMover(nn.Module):
 
 class Keypoints(nn.Module):
     """How far each of `kinds` learned kinds of pixel moved between two frames: a small network
-    scores every pixel from its 3×3 neighbourhood, a spatial softmax over the pixels near those that
-    changed turns each kind's scores into weights, and a kind's position in a frame is its weights'
-    mean of the pixels' coordinates (after Finn et al.'s deep spatial autoencoders). The scores start
-    at 0, so every kind starts as the changed region's centre in both frames, and moves by nothing.
+    scores every pixel from its 3×3 neighbourhood, each pixel near those that changed is shared
+    among the kinds by a softmax of its scores, and a kind's position in a frame is the mean of the
+    coordinates of its shares (after Finn et al.'s deep spatial autoencoders, with the kinds
+    competing for each pixel). The scores start at 0, so every kind starts as the changed region's
+    centre in both frames, and moves by nothing.
 
-    Only the pixels near the change count: over the whole frame, a kind's gradient at a pixel is in
-    proportion to its weight there, so the first kinds to be learned are of what covers the most
-    pixels that change (a pushed T, not the agent that pushes it), and once a kind is there nothing
-    draws it to a smaller body (docs/experiments.md). Moves in px divided by `scale`."""
+    Only the pixels near the change count, and each once: a kind's gradient at a pixel is in
+    proportion to its share of it, so the first kinds to be learned are of what covers the most
+    pixels that change (the floor and a pushed T, not the agent that pushes it). Shared, what those
+    kinds do not claim (the agent's colour) is left to the others (docs/experiments.md). Moves in
+    px divided by `scale`."""
 
     def __init__(self, kinds: int, image_size: int, scale: float, gain: float, hidden: int = 16) -> None:
         super().__init__()
@@ -249,11 +251,13 @@ class Keypoints(nn.Module):
         return (self.gain * self.net(frames.float())).flatten(2)
 
     def weights(self, scores: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
-        """Each kind's weights over the pixels (N, kinds, S²), from its scores and where the pair
-        changed (N, 1, S, S), bool; a pair with no change weighs the whole frame."""
+        """Each kind's weights over the pixels (N, kinds, S²), summing to 1: its shares of the
+        pixels near where the pair changed (N, 1, S, S), bool; a pair with no change, of the whole
+        frame."""
         near = near.flatten(2)
         near = near | ~near.any(-1, keepdim=True)
-        return scores.masked_fill(~near, float("-inf")).softmax(-1)
+        share = scores.softmax(1) * near
+        return share / share.sum(-1, keepdim=True).clamp(min=1e-6)
 
     def forward(self, cur: torch.Tensor, prev: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
         """Each kind's move (N, kinds, 2), (x, y), from the scores of a pair's two frames (N, kinds,
