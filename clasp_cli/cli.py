@@ -121,7 +121,6 @@ LIMITS: dict[str, Limit] = {
     "motion_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
-    "keypoints": Limit(0, 64),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
     "seed": Limit(0, 2**32 - 1),
@@ -518,15 +517,6 @@ def train_cmd(
             "in the two frames, so that the pixels whose motion the reconstruction needs count most (default: off).",
         ),
     ] = None,
-    keypoints: Annotated[
-        Optional[int],
-        typer.Option(
-            "--keypoints",
-            metavar="K",
-            help="clasp, baseline: q(z) also reads how far each of K learned kinds of pixel moved (the centre "
-            "of a spatial softmax over the frame; default: 0, none).",
-        ),
-    ] = None,
     posterior_unit: Annotated[
         Optional[bool],
         typer.Option(
@@ -666,7 +656,7 @@ def train_cmd(
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
-               "shift_votes": shift_votes, "vote_weights": vote_weights, "keypoints": keypoints, "posterior_unit": posterior_unit,
+               "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip

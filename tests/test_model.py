@@ -3,14 +3,13 @@ import math
 import pytest
 import torch
 
-from clasp_cli.model.clasp import CLASP, KEYPOINT_PX
+from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import (
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
-    keypoint_region,
     motion_weights,
     reconstruction,
     shift_costs,
@@ -482,40 +481,6 @@ def test_vote_weights_start_at_one_and_learn_in_training() -> None:
     assert m.vote_weigher[-1].weight.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="vote_weights .* needs shift_votes"):
         ModelConfig(**TINY, posterior_shifts=True, vote_weights=True).check()
-
-
-def test_keypoints_start_still_find_a_kind_of_pixel_near_the_change_and_learn_in_training() -> None:
-    """Each kind starts as the changed region's centre in both frames, so no move; a kind whose
-    scores pick a colour gives the move of the disc of that colour, to a tenth of a pixel, beside a
-    larger body of another colour that moves otherwise; and q(z) reads it."""
-    torch.manual_seed(0)
-    cfg = ModelConfig(**TINY, output="carry", posterior_shifts=True, keypoints=3)
-    m = CLASP(cfg)
-    x = torch.ones(1, 2, 3, 64, 64)
-    x[0, 0, :2, 20:24, 30:34] = 0.2  # a blue disc on white
-    x[0, 1, :2, 22:26, 33:37] = 0.2  # moved 2 down, 3 right
-    x[0, 0, :, 40:60, 5:25] = 0.5  # a grey block, pushed 4 left
-    x[0, 1, :, 40:60, 1:21] = 0.5
-    cur, prev = x[:, 1], x[:, 0]
-    near = keypoint_region(cur, prev)
-    assert near[0, 0, 21, 32] and not near[0, 0, 5, 5]  # the disc's overlap with itself, not the still floor
-    kp = m.keypoints
-    assert torch.allclose(kp(kp.scores(cur), kp.scores(prev), near), torch.zeros(1, 3, 2), atol=1e-5)
-    seen = {}
-    m.posterior.register_forward_pre_hook(lambda _, args: seen.setdefault("input", args[0]))
-    m.infer(x, m.encode(x)[0])
-    assert seen["input"].shape[-1] == 17 * 17 + 2 * 3 and torch.all(seen["input"][..., -6:].abs() < 1e-5)
-    with torch.no_grad():  # kind 0: blue over red, through the first layer's identity on colour
-        first, last = kp.net[0], kp.net[-1]
-        first.weight.zero_()
-        first.bias.zero_()
-        first.weight[0, 2, 1, 1], first.weight[0, 0, 1, 1] = 1.0, -1.0
-        last.weight[0, 0], last.bias[0] = 2.0, -1.0  # the rest of the pixels left to the other kinds
-    moved = kp(kp.scores(cur), kp.scores(prev), near)[0, 0] * KEYPOINT_PX
-    assert torch.allclose(moved, torch.tensor([3.0, 2.0]), atol=0.1)
-    fresh = CLASP(cfg)
-    fresh.loss(torch.rand(2, cfg.seq_len, 3, 64, 64))[0].backward()
-    assert fresh.keypoints.net[-1].weight.grad.abs().sum() > 0  # from the start, though every kind is still
 
 
 def test_shift_votes_need_the_posterior_to_read_shifts() -> None:

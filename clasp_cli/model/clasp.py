@@ -16,20 +16,12 @@ from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
-from clasp_cli.model.motion import (
-    changed_pixels,
-    keypoint_region,
-    motion_weights,
-    reconstruction,
-    shift_costs,
-    shift_votes,
-)
+from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs, shift_votes
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
     Encoder,
     GaussianMLP,
-    Keypoints,
     LSTMStack,
     PixelMover,
     kl_std_normal,
@@ -41,10 +33,6 @@ from clasp_cli.model.networks import (
 # learning rate a step, so at 1 a weight changed by under 10% in 250 steps on PushT (the agent's
 # pixels 1.14, the others 1.08); a weight must be able to fall by e^-4 within a few hundred.
 VOTE_WEIGHT_GAIN = 10.0
-# The keypoints' logits, likewise: the agent's kind must outweigh the rest of the frame (its 12 of
-# 4,096 pixels in PushT) by e^6 within a few hundred steps. Their moves are read in units of this
-# many px, about one move of a small agent, so that q(z) sees them at unit scale.
-KEYPOINT_GAIN, KEYPOINT_PX = 10.0, 4.0
 
 
 class Conditioning(NamedTuple):
@@ -93,13 +81,8 @@ class CLASP(WorldModel):
             self.pair_encoder = (
                 Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
             )
-            motion_only = cfg.posterior_shifts or cfg.keypoints  # q(z) reads motion in place of the encodings
-            reads = cfg.g_dim if cfg.posterior_frames else 0 if motion_only else 2 * cfg.g_dim
+            reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
-            reads += 2 * cfg.keypoints
-            if cfg.keypoints:
-                self.keypoints = Keypoints(cfg.keypoints, cfg.image_size, KEYPOINT_PX, KEYPOINT_GAIN)
-                self.keypoints_shape = (cfg.keypoints, cfg.image_size**2)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -179,7 +162,7 @@ class CLASP(WorldModel):
         if self.pair_encoder is not None:
             pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
             feats.append(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
-        elif not (self.cfg.posterior_shifts or self.cfg.keypoints):
+        elif not self.cfg.posterior_shifts:
             feats.append(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
         if self.cfg.posterior_shifts:
             cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
@@ -191,12 +174,6 @@ class CLASP(WorldModel):
             else:
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
-        if self.cfg.keypoints:
-            scores = self.keypoints.scores(frames.flatten(0, 1)).view(b, t, *self.keypoints_shape)  # each frame once
-            cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
-            near = keypoint_region(cur, prev)
-            moved = self.keypoints(scores[:, 1:].flatten(0, 1), scores[:, :-1].flatten(0, 1), near)
-            feats.append(moved.view(b, t - 1, -1).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

@@ -107,12 +107,6 @@ class ModelConfig:
     # in the two frames (a per-pixel MLP, every weight 1 at first), so that the moves of the pixels
     # that matter to the reconstruction, a small agent's, outweigh those of what it pushes.
     vote_weights: bool = False
-    # q(z) also reads how far each of this many learned kinds of pixel moved between the two frames:
-    # for each kind, the centre of the pixels of that kind (a spatial softmax over logits read from
-    # each pixel's neighbourhood, after Finn et al.'s deep spatial autoencoders) in the frame, less
-    # its centre in the frame before. A kind that is the agent's colour gives its move to a tenth
-    # of a pixel, wherever it pushes something larger (docs/experiments.md). 0: none.
-    keypoints: int = 0
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -209,7 +203,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "keypoints"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
@@ -376,7 +370,6 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "posterior_shifts": latent or model_cfg.posterior_shifts,
         "shift_votes": model_cfg.shift_votes,
         "vote_weights": model_cfg.vote_weights,
-        "keypoints": model_cfg.keypoints,
         "posterior_unit": latent or model_cfg.posterior_unit,
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,

@@ -40,18 +40,6 @@ def motion_weights(target: torch.Tensor, source: torch.Tensor, lam: float) -> to
     return w / w.mean(dim=(-2, -1), keepdim=True)
 
 
-# The keypoints weigh the pixels within this many px of one that changed: a small agent's whole
-# disc in both frames, where it overlaps itself too (that part does not change).
-KEYPOINT_REACH = 2
-
-
-def keypoint_region(cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-    """Where the keypoints look in a pair of frames (N, 3, S, S): the pixels within KEYPOINT_REACH
-    of one that changed, (N, 1, S, S) bool."""
-    changed = changed_pixels(cur, prev, dilate=False)
-    return torch.nn.functional.max_pool2d(changed, 2 * KEYPOINT_REACH + 1, 1, KEYPOINT_REACH) > 0
-
-
 # Softmin temperature of the shift costs, in squared colour (on [0, 1]) per changed pixel. On
 # PushT's AV1 frames neighbouring shifts differ by ~0.01: at 0.05 the softmin is flat (the linear
 # R² of the move from its expected shift 0.01), at 0.003 it peaks (0.33; 0.001: 0.35).

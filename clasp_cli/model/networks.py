@@ -222,49 +222,6 @@ class PixelMover(nn.Module):
         return mask
 
 
-class Keypoints(nn.Module):
-    """How far each of `kinds` learned kinds of pixel moved between two frames: a small network
-    scores every pixel from its 3×3 neighbourhood, each pixel near those that changed is shared
-    among the kinds by a softmax of its scores, and a kind's position in a frame is the mean of the
-    coordinates of its shares (after Finn et al.'s deep spatial autoencoders, with the kinds
-    competing for each pixel). The scores start at 0, so every kind starts as the changed region's
-    centre in both frames, and moves by nothing.
-
-    Only the pixels near the change count, and each once: a kind's gradient at a pixel is in
-    proportion to its share of it, so the first kinds to be learned are of what covers the most
-    pixels that change (the floor and a pushed T, not the agent that pushes it). Shared, what those
-    kinds do not claim (the agent's colour) is left to the others (docs/experiments.md). Moves in
-    px divided by `scale`."""
-
-    def __init__(self, kinds: int, image_size: int, scale: float, gain: float, hidden: int = 16) -> None:
-        super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(3, hidden, 3, 1, 1), nn.ReLU(), nn.Conv2d(hidden, kinds, 1))
-        nn.init.zeros_(self.net[-1].weight)
-        nn.init.zeros_(self.net[-1].bias)
-        self.gain = gain  # Adam moves a weight by about the learning rate a step: the scores need room
-        c = (torch.arange(image_size, dtype=torch.float32) - (image_size - 1) / 2) / scale
-        ys, xs = torch.meshgrid(c, c, indexing="ij")
-        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], -1), persistent=False)  # (S², 2)
-
-    def scores(self, frames: torch.Tensor) -> torch.Tensor:
-        """Every pixel's score for each kind: frames (N, 3, S, S) → (N, kinds, S²)."""
-        return (self.gain * self.net(frames.float())).flatten(2)
-
-    def weights(self, scores: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
-        """Each kind's weights over the pixels (N, kinds, S²), summing to 1: its shares of the
-        pixels near where the pair changed (N, 1, S, S), bool; a pair with no change, of the whole
-        frame."""
-        near = near.flatten(2)
-        near = near | ~near.any(-1, keepdim=True)
-        share = scores.softmax(1) * near
-        return share / share.sum(-1, keepdim=True).clamp(min=1e-6)
-
-    def forward(self, cur: torch.Tensor, prev: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
-        """Each kind's move (N, kinds, 2), (x, y), from the scores of a pair's two frames (N, kinds,
-        S²) and where it changed (N, 1, S, S), bool."""
-        return (self.weights(cur, near) - self.weights(prev, near)) @ self.grid
-
-
 def mlp(sizes: list[int]) -> nn.Sequential:
     """Linear layers with leaky ReLU between them (none after the last)."""
     layers: list[nn.Module] = []
