@@ -930,8 +930,13 @@ def servo_cmd(
         Optional[int],
         typer.Option(metavar="K", help="Planning horizon (default: the control steps, 5 in evaluations)."),
     ] = None,
-    samples: Annotated[int, typer.Option(metavar="M", help="CEM samples per iteration.")] = 10,
-    elites: Annotated[int, typer.Option(metavar="M'", help="Samples the Gaussian is refit on.")] = 3,
+    samples: Annotated[
+        Optional[int], typer.Option(metavar="M", help="CEM samples per iteration (default: 10; PushT: 30).")
+    ] = None,
+    elites: Annotated[
+        Optional[int],
+        typer.Option(metavar="M'", help="Samples the Gaussian is refit on (default: 3; PushT without --samples: 5)."),
+    ] = None,
     iterations: Annotated[int, typer.Option(metavar="N", help="CEM iterations.")] = 4,
     shrink: Annotated[bool, typer.Option(help="Plan only the steps left until T (docs/results.md).")] = True,
     init: Annotated[
@@ -964,6 +969,11 @@ def servo_cmd(
 
     check_outputs(force, (goal, start, background), out=out, json_out=json_out, plot=plot)
 
+    if env == "pusht" and samples is None:  # a plan of 2-D moves: twice the numbers the reacher's has
+        from clasp_cli.plan.pusht import PUSHT_ELITES, PUSHT_SAMPLES
+
+        samples, elites = PUSHT_SAMPLES, elites or PUSHT_ELITES
+    samples, elites = samples or CEMConfig.samples, elites or CEMConfig.elites
     if not 1 <= elites <= samples:
         raise ClaspError(f"--elites must be between 1 and --samples ({samples}), got {elites}")
     steps = control_steps or CEMConfig.steps

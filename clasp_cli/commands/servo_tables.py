@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clasp_cli.device import resolve_device
+from clasp_cli.device import resolve_device, threads
 from clasp_cli.errors import ClaspError
 from clasp_cli.eval.plots import efficiency_figure
 from clasp_cli.eval.tables import distance_stats, markdown_table, model_row
@@ -28,6 +28,7 @@ from clasp_cli.sim.reacher import Reacher
 SERVO_DEFAULTS = ("reacher-baseline", "reacher-clasp", "reacher-agrawal", "reacher-supervised")
 
 
+@threads(1)  # one plan at a time, each small: one thread (clasp_cli.device.threads)
 def evaluate_servo(
     episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, cost: str, device: str, plot: Path | None = None
 ) -> dict:
@@ -109,6 +110,7 @@ def efficiency_plot(path: Path, rows: list[dict], ylabel: str) -> None:
 PUSHT_SERVO_DEFAULTS = ("pusht-clasp", "pusht-supervised")
 
 
+@threads(1)  # one plan at a time, each small: one thread (clasp_cli.device.threads)
 def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, device: str) -> dict:
     """Servoing in PushT over the same random episodes for every row: the env's start for a seed,
     a goal where T random moves of the data's sizes take the agent from it, and the final distance
@@ -176,6 +178,7 @@ def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMC
 DMC_SERVO_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-supervised")
 
 
+@threads(1)  # one plan at a time, each small: one thread (clasp_cli.device.threads)
 def evaluate_servo_dmc(
     episodes: int, checkpoints: list[str] | None, cfg: CEMConfig, device: str, task: str = "reacher-easy"
 ) -> dict:

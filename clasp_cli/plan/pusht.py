@@ -18,6 +18,11 @@ from clasp_cli.model.maps import ActionMaps
 from clasp_cli.plan.cem import CEMConfig, Planner, vector_range
 from clasp_cli.plan.features import Features
 
+# CEM's samples and elites for PushT, where a plan is two numbers a step (the reacher's is one): with
+# the paper's 10 and 3, pusht-clasp's plans ended 0.41 of the start distance from the goal, with 30
+# and 5, 0.20 (50 episodes; docs/pusht.md).
+PUSHT_SAMPLES, PUSHT_ELITES = 30, 5
+
 
 def move_range(doc: dict) -> tuple[np.ndarray, np.ndarray]:
     """The per-axis bounds of the moves a checkpoint was grounded (or trained) on, env units."""
