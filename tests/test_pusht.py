@@ -224,7 +224,8 @@ def test_pushts_tables_and_servo_run_from_the_cli(pusht: Path, tmp_path: Path, m
     res = run("servo", "--dataset", "pusht", "--episodes", 1, "--checkpoint", clasp / "last", "--iterations", 1,
               "--control-steps", 1)  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert (json.loads(res.stdout)["cem"]["samples"], json.loads(res.stdout)["cem"]["elites"]) == (30, 5)  # PushT's
+    cem = json.loads(res.stdout)["cem"]
+    assert (cem["samples"], cem["elites"]) == (30, 5)  # PushT's own
     res = run("servo", "--dataset", "pusht", "--goal", goal, "--start-angle", 10, "--checkpoint", clasp / "last")
     assert res.exit_code == 2 and "--start-angle is the reacher's" in res.output
     blank = tmp_path / "blank.png"
