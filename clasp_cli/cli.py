@@ -121,6 +121,7 @@ LIMITS: dict[str, Limit] = {
     "motion_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
+    "colour_kinds": Limit(0, 64),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
     "seed": Limit(0, 2**32 - 1),
@@ -548,6 +549,14 @@ def train_cmd(
     z_dim: Annotated[
         Optional[int], typer.Option(metavar="N", help="clasp, baseline: the size of z (default: 10, the paper's).")
     ] = None,
+    colour_kinds: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="K",
+            help="clasp, baseline: q(z) also reads how far the centre of each of K colours moved, the colours "
+            "of what changes in the training frames (k-means, fitted when the run starts; default: 0, none).",
+        ),
+    ] = None,
     move_kernels: Annotated[
         Optional[int],
         typer.Option(
@@ -626,7 +635,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim,
+            z_dim=z_dim, colour_kinds=colour_kinds,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

@@ -39,6 +39,7 @@ from clasp_cli.model.checkpoint import (
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig, data_defaults
 from clasp_cli.model.forward_inverse import ForwardInverse
+from clasp_cli.model.motion import colour_kinds
 from clasp_cli.model.tensors import to_tensor
 from clasp_cli.progress import progress_bar
 from clasp_cli.signals import StopSignals
@@ -130,10 +131,28 @@ def _new_model_config(model_cfg: ModelConfig, ds: Dataset, labeled: int, given: 
         model_cfg.check()
     except ValueError as e:
         raise ClaspError(str(e)) from None
+    if model_cfg.colour_kinds and not model_cfg.labeled:
+        model_cfg = replace(model_cfg, kind_colours=fit_colour_kinds(ds.split("train"), model_cfg.colour_kinds))
     if not (model_cfg.labeled or model_cfg.semi_supervised):
         return model_cfg, {}
     units, action_range = action_units(ds, model_cfg, labeled)
     return replace(model_cfg, **units), action_range
+
+
+# Clips of the training split whose changed pixels the colour kinds are fitted on, evenly spaced.
+KIND_CLIPS = 200
+
+
+def fit_colour_kinds(split: DataSplit, k: int) -> tuple[int, ...]:
+    """The colours (RGB 0..255, three a kind) of k kinds of what moves in the training clips
+    (motion.colour_kinds), for ModelConfig.kind_colours."""
+    picked = np.unique(np.linspace(0, len(split) - 1, min(KIND_CLIPS, len(split))).round().astype(int))
+    frames = to_tensor(np.stack([split.frames[i] for i in picked]))
+    try:
+        centres = colour_kinds(frames, k)
+    except ValueError as e:
+        raise ClaspError(f"--colour-kinds {k}: {e}") from None
+    return tuple(int(c) for c in (centres * 255).round().clamp(0, 255).flatten().tolist())
 
 
 def _checked_precision(train_cfg: TrainConfig, dev: torch.device) -> TrainConfig:

@@ -142,6 +142,8 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
         "--output",
         "carry",
         "--rigid-carry",
+        "--colour-kinds",
+        "2",
     )
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "last" / "config.json").read_text())
@@ -150,6 +152,8 @@ def test_train_options_reach_the_saved_config(tmp_path: Path) -> None:
     assert m["comp_indicator"] is True and m["teacher_posterior"] is False  # the paper's objective
     assert (m["move_kernels"], m["posterior_shifts"], m["shift_votes"], m["vote_weights"]) == (3, True, True, True)
     assert (m["output"], m["rigid_carry"], m["z_dim"]) == ("carry", True, 4)
+    assert m["colour_kinds"] == 2 and len(m["kind_colours"]) == 6  # fitted on the training frames
+    assert all(isinstance(c, int) and 0 <= c <= 255 for c in m["kind_colours"])
     assert (t["steps"], t["batch_size"], t["lr"], t["lr_drop_step"]) == (1, 2, 0.001, 60)
     one_line_error(run("train", "--data", str(data), "--out", str(out), "--steps", "1"), "already holds a run")
     one_line_error(

@@ -10,6 +10,8 @@ from clasp_cli.model.motion import (
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
+    colour_kinds,
+    kind_moves,
     motion_weights,
     reconstruction,
     shift_costs,
@@ -448,6 +450,34 @@ def test_shift_votes_keep_a_small_discs_move_where_a_larger_body_moves_otherwise
     top = set(votes.topk(2).indices.tolist())
     assert top == {index(1, 0), index(3, 2)}
     assert int(costs.argmax()) == index(1, 0) and costs[index(3, 2)] < 0.01 * costs.max()
+
+
+def test_colour_kinds_find_a_small_discs_colour_and_its_centre_follows_it() -> None:
+    """A 4-px blue disc moves over a grey floor while it pushes a larger red block another way: the
+    kinds fitted on the changed pixels include the disc's colour, and that kind's centre reads the
+    disc's move to a tenth of a pixel, unmoved by the block and the floor; a kind not in view reads
+    no move."""
+    blue, red = torch.tensor([0.2, 0.3, 0.9]), torch.tensor([0.9, 0.2, 0.2])
+
+    def frame(disc: tuple[int, int], block: tuple[int, int]) -> torch.Tensor:
+        f = torch.full((3, 48, 48), 0.85)
+        f[:, block[0] : block[0] + 12, block[1] : block[1] + 12] = red[:, None, None]
+        f[:, disc[0] : disc[0] + 4, disc[1] : disc[1] + 4] = blue[:, None, None]
+        return f
+
+    discs, blocks = [(8, 8), (10, 11), (13, 13)], [(30, 20), (29, 22), (27, 25)]
+    clip = torch.stack([frame(d, b) for d, b in zip(discs, blocks, strict=True)])[None]
+    kinds = colour_kinds(clip, 3)
+    assert torch.cdist(kinds, blue[None]).min() < 0.02
+    moves = kind_moves(clip, kinds).view(1, 2, 3, 3)  # (B, pairs, kind, (Δx·p, Δy·p, p))
+    k = int(torch.cdist(kinds, blue[None]).argmin())
+    step = moves[0, :, k]
+    true = torch.tensor([[3.0, 2.0], [2.0, 3.0]]) / 4.0  # (Δx, Δy) in units of 4 px
+    torch.testing.assert_close(step[:, :2] / step[:, 2:], true, atol=0.1 / 4, rtol=0)
+    assert (step[:, 2] > 0.7).all()
+    green = torch.tensor([[0.0, 1.0, 0.0]])  # nowhere in the frames
+    absent = kind_moves(clip, torch.cat([kinds, green])).view(2, 4, 3)[:, 3]
+    assert absent.abs().max() < 0.01
 
 
 def test_weighted_votes_count_each_pixel_by_its_weight() -> None:

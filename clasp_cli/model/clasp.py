@@ -16,7 +16,7 @@ from torch import nn
 
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
-from clasp_cli.model.motion import changed_pixels, motion_weights, reconstruction, shift_costs, shift_votes
+from clasp_cli.model.motion import changed_pixels, kind_moves, motion_weights, reconstruction, shift_costs, shift_votes
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
@@ -83,6 +83,10 @@ class CLASP(WorldModel):
             )
             reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
             reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
+            if cfg.colour_kinds:  # their colours (kind_colours) are fitted on the training frames
+                reads += 3 * cfg.colour_kinds
+                colours = torch.tensor(cfg.kind_colours, dtype=torch.float32).view(cfg.colour_kinds, 3) / 255.0
+                self.register_buffer("kind_colours", colours, persistent=False)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -174,6 +178,8 @@ class CLASP(WorldModel):
             else:
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
+        if self.cfg.colour_kinds:
+            feats.append(kind_moves(frames, self.kind_colours).to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

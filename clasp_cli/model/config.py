@@ -107,6 +107,12 @@ class ModelConfig:
     # in the two frames (a per-pixel MLP, every weight 1 at first), so that the moves of the pixels
     # that matter to the reconstruction, a small agent's, outweigh those of what it pushes.
     vote_weights: bool = False
+    # q(z) also reads how far the centre of each of this many colour kinds moved between the frames
+    # (motion.kind_moves), the colours of what changes in the training frames (motion.colour_kinds),
+    # fitted when a run starts, kept in kind_colours (RGB 0..255, three a kind): a small agent of its
+    # own colour has its move in q(z)'s input to a fraction of a pixel, whatever it pushes. 0: none.
+    colour_kinds: int = 0
+    kind_colours: tuple[int, ...] = ()
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -190,8 +196,16 @@ class ModelConfig:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
+        if self.kind_colours and (
+            len(self.kind_colours) != 3 * self.colour_kinds or not all(0 <= c <= 255 for c in self.kind_colours)
+        ):
+            raise ValueError(
+                f"kind_colours must be {self.colour_kinds} RGB colours (0..255), got {list(self.kind_colours)}"
+            )
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "kind_colours":
+                continue
             if isinstance(v, tuple):
                 if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v):
                     raise ValueError(f"{f.name} must be positive integers, got {list(v)}")
@@ -203,7 +217,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:

@@ -126,3 +126,65 @@ def shift_votes(
     total = votes.sum(-1, keepdim=True)
     votes = torch.where(total > 0, votes / total.clamp(min=1), 1.0 / (n * n))
     return votes * n
+
+
+# A pixel is of a colour kind by exp(−d²/2σ²) of its colour's distance d to the kind's, σ this share
+# of the distance to the nearest other kind: a pixel halfway between two kinds counts little to
+# either, so that the antialiased edge between two bodies moves neither's centre.
+KIND_WIDTH = 1 / 3
+KIND_UNIT = 4.0  # px: q(z) reads a kind's move in these, a PushT step (3.4 px at 64 px) near 1
+KIND_PRESENT = 4.0  # px of a kind in both frames at which its move counts half
+
+
+def colour_kinds(frames: torch.Tensor, k: int, samples: int = 50_000) -> torch.Tensor:
+    """The k colours (k, 3) of what moves in frames (N, T, 3, S, S) in [0, 1]: k-means (k-means++
+    seeds, a fixed generator) on the colours of the pixels that change between consecutive frames,
+    in both frames. Their centres are what `kind_moves` follows, learned from the data, not from the
+    reconstruction: a small agent of its own colour is a kind even where a larger body it pushes
+    has more pixels."""
+    cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)
+    changed = changed_pixels(cur, prev, dilate=False)[:, 0].bool()
+    colours = torch.cat([cur.movedim(1, -1)[changed], prev.movedim(1, -1)[changed]]).float()
+    if len(colours) < k:
+        raise ValueError(f"colour kinds: {len(colours)} changed pixels in the frames, fewer than the {k} kinds")
+    gen = torch.Generator().manual_seed(0)
+    colours = colours[torch.randperm(len(colours), generator=gen)[:samples]]
+    centres = colours[:1]
+    for _ in range(k - 1):  # k-means++: each next seed far from those chosen
+        d = torch.cdist(colours, centres).amin(1).pow(2)
+        centres = torch.cat([centres, colours[torch.multinomial(d + 1e-12, 1, generator=gen)]])
+    for _ in range(30):
+        nearest = torch.cdist(colours, centres).argmin(1)
+        for j in range(k):
+            if (nearest == j).any():
+                centres[j] = colours[nearest == j].mean(0)
+    return centres
+
+
+def kind_moves(frames: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
+    """How far the centre of each colour kind moved between consecutive frames (B, T, 3, S, S):
+    (B, T-1, 3K), per kind (Δx, Δy) in KIND_UNIT px times its presence, and the presence, a share
+    in [0, 1) that rises with the kind's pixels in the less of the two frames (half at
+    KIND_PRESENT). `colours` (K, 3) in [0, 1], from `colour_kinds`.
+
+    The centre of a body's colour moves with the body to a fraction of a pixel where it is the only
+    one of that colour, which whole-pixel shifts and codec noise do not allow (docs/experiments.md)."""
+    b, t, _, s, _ = frames.shape
+    colours = colours.to(frames.device, torch.float32)
+    others = torch.cdist(colours, colours) + torch.eye(len(colours), device=frames.device) * 1e9
+    sigma = KIND_WIDTH * others.amin(1).clamp(1e-3, 1.0)  # (K,); one kind alone: as if another were 1 away
+    x = frames.float().flatten(0, 1).flatten(2)  # (BT, 3, S²)
+    d2 = (x[:, None] - colours[None, :, :, None]).pow(2).sum(2)  # (BT, K, S²)
+    near = torch.exp(-d2 / (2 * sigma[None, :, None] ** 2))
+    # and in proportion to how much nearer it is to this kind than to the others: a floor of
+    # thousands of pixels, faintly near every kind, would otherwise pull each kind's centre to it
+    member = near * near / near.sum(1, keepdim=True).clamp(min=1e-6)
+    grid = torch.arange(s, device=frames.device, dtype=torch.float32)
+    xs, ys = grid.repeat(s), grid.repeat_interleave(s)  # row-major: x varies fastest
+    mass = member.sum(-1)  # (BT, K)
+    centre = torch.stack([member @ xs, member @ ys], -1) / mass.clamp(min=1e-6)[..., None]  # (BT, K, 2)
+    mass, centre = mass.view(b, t, -1), centre.view(b, t, -1, 2)
+    least = torch.minimum(mass[:, 1:], mass[:, :-1])
+    present = least / (least + KIND_PRESENT)
+    move = (centre[:, 1:] - centre[:, :-1]) / KIND_UNIT * present[..., None]
+    return torch.cat([move, present[..., None]], -1).flatten(2)
