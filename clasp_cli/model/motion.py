@@ -174,7 +174,8 @@ def kind_moves(frames: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
     others = torch.cdist(colours, colours) + torch.eye(len(colours), device=frames.device) * 1e9
     sigma = KIND_WIDTH * others.amin(1).clamp(1e-3, 1.0)  # (K,); one kind alone: as if another were 1 away
     x = frames.float().flatten(0, 1).flatten(2)  # (BT, 3, S²)
-    d2 = (x[:, None] - colours[None, :, :, None]).pow(2).sum(2)  # (BT, K, S²)
+    # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², by one product (a third of the time of the differences)
+    d2 = (x.pow(2).sum(1, keepdim=True) - 2 * colours @ x + colours.pow(2).sum(1)[:, None]).clamp(min=0)
     near = torch.exp(-d2 / (2 * sigma[None, :, None] ** 2))
     # and in proportion to how much nearer it is to this kind than to the others: a floor of
     # thousands of pixels, faintly near every kind, would otherwise pull each kind's centre to it
