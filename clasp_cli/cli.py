@@ -553,8 +553,9 @@ def train_cmd(
         Optional[int],
         typer.Option(
             metavar="K",
-            help="clasp, baseline: q(z) also reads how far the centre of each of K colours moved, the colours "
-            "of what changes in the training frames (k-means, fitted when the run starts; default: 0, none).",
+            help="clasp, baseline: q(z) reads how far the centre of each of K colours moved, the colours of "
+            "what changes in the training frames (k-means, fitted when the run starts), beside the shift costs "
+            "where they are read, in place of the frames' encodings (default: 0, none).",
         ),
     ] = None,
     move_kernels: Annotated[

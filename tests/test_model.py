@@ -480,6 +480,22 @@ def test_colour_kinds_find_a_small_discs_colour_and_its_centre_follows_it() -> N
     assert absent.abs().max() < 0.01
 
 
+def test_colour_kinds_are_read_beside_the_shift_costs_or_alone() -> None:
+    """q(z) reads the kinds' moves beside the shift costs, or in place of the encodings; the loss
+    is finite and a checkpoint's config rebuilds the same colours."""
+    kinds = dict(colour_kinds=2, kind_colours=(50, 80, 230, 240, 240, 240))
+    alone = CLASP(ModelConfig(**TINY, **kinds))
+    beside = CLASP(ModelConfig(**TINY, **kinds, posterior_shifts=True))
+    assert alone.posterior.net[0].in_features == 6
+    assert beside.posterior.net[0].in_features == 17**2 + 6
+    loss, _ = alone.loss(frames())
+    assert math.isfinite(loss.item())
+    again = CLASP(ModelConfig.from_dict(alone.cfg.to_dict()))
+    torch.testing.assert_close(again.kind_colours, torch.tensor([[50, 80, 230], [240, 240, 240]]) / 255.0)
+    with pytest.raises(ValueError, match="kind_colours must be 2 RGB colours"):
+        ModelConfig(**TINY, colour_kinds=2, kind_colours=(1, 2, 3)).check()
+
+
 def test_weighted_votes_count_each_pixel_by_its_weight() -> None:
     """Weights of one change nothing; a block's pixels weighed near zero leave only the disc's move;
     the gradient reaches the weights."""

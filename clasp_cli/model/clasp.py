@@ -81,10 +81,10 @@ class CLASP(WorldModel):
             self.pair_encoder = (
                 Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
             )
-            reads = cfg.g_dim if cfg.posterior_frames else 0 if cfg.posterior_shifts else 2 * cfg.g_dim
-            reads += cfg.kernel_size**2 if cfg.posterior_shifts else 0
+            motion = cfg.posterior_shifts or cfg.colour_kinds  # read in place of the encodings g
+            reads = cfg.g_dim if cfg.posterior_frames else 0 if motion else 2 * cfg.g_dim
+            reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.colour_kinds
             if cfg.colour_kinds:  # their colours (kind_colours) are fitted on the training frames
-                reads += 3 * cfg.colour_kinds
                 colours = torch.tensor(cfg.kind_colours, dtype=torch.float32).view(cfg.colour_kinds, 3) / 255.0
                 self.register_buffer("kind_colours", colours, persistent=False)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
@@ -166,7 +166,7 @@ class CLASP(WorldModel):
         if self.pair_encoder is not None:
             pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
             feats.append(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
-        elif not self.cfg.posterior_shifts:
+        elif not (self.cfg.posterior_shifts or self.cfg.colour_kinds):
             feats.append(torch.cat([g[:, 1:], g[:, :-1]], dim=-1))
         if self.cfg.posterior_shifts:
             cur, prev = frames[:, 1:].flatten(0, 1), frames[:, :-1].flatten(0, 1)

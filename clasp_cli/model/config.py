@@ -107,10 +107,10 @@ class ModelConfig:
     # in the two frames (a per-pixel MLP, every weight 1 at first), so that the moves of the pixels
     # that matter to the reconstruction, a small agent's, outweigh those of what it pushes.
     vote_weights: bool = False
-    # q(z) also reads how far the centre of each of this many colour kinds moved between the frames
-    # (motion.kind_moves), the colours of what changes in the training frames (motion.colour_kinds),
-    # fitted when a run starts, kept in kind_colours (RGB 0..255, three a kind): a small agent of its
-    # own colour has its move in q(z)'s input to a fraction of a pixel, whatever it pushes. 0: none.
+    # q(z) also reads how far the centre of each of this many colour kinds moved (motion.kind_moves;
+    # without posterior_frames, in place of the encodings g), the colours of what changes in the
+    # training frames (motion.colour_kinds) fitted when a run starts, in kind_colours (RGB 0..255): a
+    # small agent of its own colour has its move in q(z)'s input to a fraction of a pixel. 0: none.
     colour_kinds: int = 0
     kind_colours: tuple[int, ...] = ()
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
