@@ -558,6 +558,14 @@ def train_cmd(
             "where they are read, in place of the frames' encodings (default: 0, none).",
         ),
     ] = None,
+    kind_weights: Annotated[
+        bool,
+        typer.Option(
+            "--kind-weights/--no-kind-weights",
+            help="With --colour-kinds and --motion-weight: the weight of the changed pixels is shared equally "
+            "among their colour kinds, so a small agent weighs as much as what it pushes.",
+        ),
+    ] = False,
     move_kernels: Annotated[
         Optional[int],
         typer.Option(
@@ -636,7 +644,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, colour_kinds=colour_kinds,
+            z_dim=z_dim, colour_kinds=colour_kinds, kind_weights=kind_weights,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

@@ -131,7 +131,7 @@ def _new_model_config(model_cfg: ModelConfig, ds: Dataset, labeled: int, given: 
         model_cfg.check()
     except ValueError as e:
         raise ClaspError(str(e)) from None
-    if model_cfg.colour_kinds and not model_cfg.labeled:
+    if model_cfg.colour_kinds:
         model_cfg = replace(model_cfg, kind_colours=fit_colour_kinds(ds.split("train"), model_cfg.colour_kinds))
     if not (model_cfg.labeled or model_cfg.semi_supervised):
         return model_cfg, {}

@@ -581,6 +581,30 @@ def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:
     assert "rec_plain" in logs and float(logs["rec"]) != float(logs["rec_plain"])
 
 
+def test_kind_weights_give_a_small_disc_what_a_larger_body_gets() -> None:
+    """A 2×2 disc and a 10×10 block move on a floor: with the weight shared among the colour kinds,
+    the disc's changed pixels weigh more than the block's, where plainly they weigh the same; the
+    changed pixels keep their total weight, and still frames weigh 1 everywhere."""
+    floor, disc, block = (0.9, 0.9, 0.9), (0.1, 0.1, 0.8), (0.8, 0.1, 0.1)
+    source = torch.tensor(floor)[:, None, None].repeat(1, 32, 32)[None, None].clone()
+    target = source.clone()
+    source[..., 4:6, 4:6] = torch.tensor(disc)[:, None, None]
+    target[..., 4:6, 7:9] = torch.tensor(disc)[:, None, None]
+    source[..., 15:25, 15:25] = torch.tensor(block)[:, None, None]
+    target[..., 16:26, 15:25] = torch.tensor(block)[:, None, None]
+    colours = torch.tensor([floor, disc, block])
+    plain, shared = motion_weights(target, source, 10.0), motion_weights(target, source, 10.0, colours)
+    changed = changed_pixels(target, source).bool()
+    frames = torch.cat([target, source], 2)[0, 0]  # the colours of both frames, 6 channels
+    on_disc = changed[0, 0, 0] & ((frames[2] > 0.5) & (frames[0] < 0.5) | (frames[5] > 0.5) & (frames[3] < 0.5))
+    on_block = changed[0, 0, 0] & ((frames[0] < 0.85) & (frames[1] < 0.5) | (frames[3] < 0.85) & (frames[4] < 0.5))
+    on_block &= ~on_disc
+    assert plain[0, 0, 0][on_disc].mean() == pytest.approx(float(plain[0, 0, 0][on_block].mean()))
+    assert shared[0, 0, 0][on_disc].mean() > 3 * shared[0, 0, 0][on_block].mean()
+    torch.testing.assert_close(shared[changed].sum(), plain[changed].sum(), rtol=1e-4, atol=0)
+    torch.testing.assert_close(motion_weights(source, source, 10.0, colours), torch.ones_like(plain))
+
+
 def test_a_96_px_model_makes_96_px_frames_and_other_sizes_are_refused() -> None:
     m = CLASP(ModelConfig(**TINY, image_size=96, output="move")).eval()
     with torch.no_grad():

@@ -71,6 +71,8 @@ class CLASP(WorldModel):
             if self.moves
             else None
         )
+        if cfg.colour_kinds:  # their colours (kind_colours, RGB 0..255) are fitted on the training frames
+            self.register_buffer("kind_colours", torch.tensor(cfg.kind_colours).view(-1, 3) / 255.0, persistent=False)
         mask_bias = self.mover.mask_bias if self.mover is not None else ()
         self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
         if cfg.transforms:
@@ -84,9 +86,6 @@ class CLASP(WorldModel):
             motion = cfg.posterior_shifts or cfg.colour_kinds  # read in place of the encodings g
             reads = cfg.g_dim if cfg.posterior_frames else 0 if motion else 2 * cfg.g_dim
             reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.colour_kinds
-            if cfg.colour_kinds:  # their colours (kind_colours) are fitted on the training frames
-                colours = torch.tensor(cfg.kind_colours, dtype=torch.float32).view(cfg.colour_kinds, 3) / 255.0
-                self.register_buffer("kind_colours", colours, persistent=False)
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -156,7 +155,8 @@ class CLASP(WorldModel):
         plain = reconstruction(x_hat, target)
         if not self.cfg.motion_weight:
             return plain, plain
-        return reconstruction(x_hat, target, motion_weights(target, source, self.cfg.motion_weight)), plain
+        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
+        return reconstruction(x_hat, target, w), plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings

@@ -113,6 +113,7 @@ class ModelConfig:
     # small agent of its own colour has its move in q(z)'s input to a fraction of a pixel. 0: none.
     colour_kinds: int = 0
     kind_colours: tuple[int, ...] = ()
+    kind_weights: bool = False  # motion_weight's λ shared equally among the changed pixels' colour kinds
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
     # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
     # is noise to the decoder from the first steps, and the decoder learns to ignore it.
@@ -196,12 +197,11 @@ class ModelConfig:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
-        if self.kind_colours and (
-            len(self.kind_colours) != 3 * self.colour_kinds or not all(0 <= c <= 255 for c in self.kind_colours)
-        ):
-            raise ValueError(
-                f"kind_colours must be {self.colour_kinds} RGB colours (0..255), got {list(self.kind_colours)}"
-            )
+        if self.kind_weights and not self.colour_kinds:
+            raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
+        colours = self.kind_colours
+        if colours and (len(colours) != 3 * self.colour_kinds or not all(0 <= c <= 255 for c in colours)):
+            raise ValueError(f"kind_colours must be {self.colour_kinds} RGB colours (0..255), got {list(colours)}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "kind_colours":

@@ -32,11 +32,32 @@ def changed_pixels(target: torch.Tensor, source: torch.Tensor, dilate: bool = Tr
     return torch.nn.functional.max_pool2d(flat, 3, 1, 1).view_as(changed)
 
 
-def motion_weights(target: torch.Tensor, source: torch.Tensor, lam: float) -> torch.Tensor:
+def motion_weights(
+    target: torch.Tensor, source: torch.Tensor, lam: float, colours: torch.Tensor | None = None
+) -> torch.Tensor:
     """Per-pixel weights (B, N, 1, S, S) of mean 1 in each frame: 1 + λ where the pixel changes
     between `source` and `target` (changed_pixels: to erase the agent where it was and draw it
-    where it is), 1 elsewhere."""
-    w = 1.0 + lam * changed_pixels(target, source)
+    where it is), 1 elsewhere.
+
+    With colour kinds `colours` (K, 3), the λ of a frame's changed pixels is shared among the kinds
+    they show instead, each kind in `target` and each in `source` an equal part, spread over its
+    changed pixels (each pixel of its nearest kind): a small agent's few changed pixels then weigh
+    as much as the many of a larger body it pushes, whose move the reconstruction would otherwise
+    favour (docs/experiments.md)."""
+    changed = changed_pixels(target, source)
+    if colours is not None:
+        colours = colours.to(target.device, torch.float32)
+        flat = changed.flatten(-3)  # (B, N, S²)
+        share = torch.zeros_like(flat)
+        for frame in (target, source):
+            x = frame.float().flatten(-2).transpose(-1, -2)  # (B, N, S², 3); ‖x − c‖² less ‖x‖²:
+            kind = (colours.pow(2).sum(1) - 2 * x @ colours.T).argmin(-1)  # (B, N, S²)
+            count = torch.zeros(*flat.shape[:-1], len(colours), device=flat.device).scatter_add_(-1, kind, flat)
+            share += flat / count.gather(-1, kind).clamp(min=1)
+        share = share.view_as(changed)
+        total = changed.sum((-2, -1), keepdim=True)
+        changed = share * total / share.sum((-2, -1), keepdim=True).clamp(min=1e-6)
+    w = 1.0 + lam * changed
     return w / w.mean(dim=(-2, -1), keepdim=True)
 
 
