@@ -555,17 +555,19 @@ def train_cmd(
             metavar="K",
             help="clasp, baseline: q(z) reads how far the centre of each of K colours moved, the colours of "
             "what changes in the training frames (k-means, fitted when the run starts), beside the shift costs "
-            "where they are read, in place of the frames' encodings (default: 0, none).",
+            "where they are read, in place of the frames' encodings (default: 8 for the latent models of video "
+            "clasp did not draw, else 0: none).",
         ),
     ] = None,
     kind_weights: Annotated[
-        bool,
+        Optional[bool],
         typer.Option(
             "--kind-weights/--no-kind-weights",
             help="With --colour-kinds and --motion-weight: the weight of the changed pixels is shared equally "
-            "among their colour kinds, so a small agent weighs as much as what it pushes.",
+            "among their colour kinds, so a small agent weighs as much as what it pushes (default: on for "
+            "the latent models of video clasp did not draw).",
         ),
-    ] = False,
+    ] = None,
     move_kernels: Annotated[
         Optional[int],
         typer.Option(
@@ -644,7 +646,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, colour_kinds=colour_kinds, kind_weights=kind_weights,
+            z_dim=z_dim,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None
@@ -675,7 +677,8 @@ def train_cmd(
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
-               "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame},  # fmt: skip
+               "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,
+               "colour_kinds": colour_kinds, "kind_weights": kind_weights},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

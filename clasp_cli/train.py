@@ -126,7 +126,10 @@ def _new_model_config(model_cfg: ModelConfig, ds: Dataset, labeled: int, given: 
     user set them, None where not), with a labeled model's action units, and the labels' range
     where it has one."""
     picked = data_defaults(model_cfg, ds.variant)
-    model_cfg = replace(model_cfg, **{k: v if given.get(k) is None else given[k] for k, v in picked.items()})
+    chosen = {k: v if given.get(k) is None else given[k] for k, v in picked.items()}
+    if given.get("kind_weights") is None:  # a default that needs kinds, where the user chose none
+        chosen["kind_weights"] = chosen["kind_weights"] and chosen["colour_kinds"] > 0
+    model_cfg = replace(model_cfg, **chosen)
     try:
         model_cfg.check()
     except ValueError as e:

@@ -99,13 +99,10 @@ class ModelConfig:
     posterior_shifts: bool = False
     # With posterior_shifts: each changed pixel votes for the shift that best explains its 3×3
     # neighbourhood (motion.shift_votes), and q(z) reads the votes, not each shift's mean error over
-    # all changed pixels. A count keeps a small agent's move where it pushes a larger body. Off: on
-    # PushT z read the move better with it, but the decoders carried the agent worse
-    # (docs/experiments.md).
+    # all changed pixels. Off: on PushT z read the move better, the decoders carried it worse.
     shift_votes: bool = False
     # With shift_votes: each changed pixel's vote counts by a weight that q(z) learns from its colour
-    # in the two frames (a per-pixel MLP, every weight 1 at first), so that the moves of the pixels
-    # that matter to the reconstruction, a small agent's, outweigh those of what it pushes.
+    # in the two frames (a per-pixel MLP, every weight 1 at first).
     vote_weights: bool = False
     # q(z) also reads how far the centre of each of this many colour kinds moved (motion.kind_moves;
     # without posterior_frames, in place of the encodings g), the colours of what changes in the
@@ -113,10 +110,9 @@ class ModelConfig:
     # small agent of its own colour has its move in q(z)'s input to a fraction of a pixel. 0: none.
     colour_kinds: int = 0
     kind_colours: tuple[int, ...] = ()
-    kind_weights: bool = False  # motion_weight's λ shared equally among the changed pixels' colour kinds
-    # q(z)'s mean starts at its inputs' scale (variance-preserving layers) instead of PyTorch's
-    # default, under which it varies over frame pairs by ~0.007 against a noise of 1: such a z
-    # is noise to the decoder from the first steps, and the decoder learns to ignore it.
+    kind_weights: bool = False  # motion_weight's λ shared equally among the changed pixels' kinds
+    # q(z)'s mean starts at its inputs' scale (variance-preserving layers), not PyTorch's default,
+    # under which it varies by ~0.007 against a noise of 1, and the decoder learns to ignore it.
     posterior_unit: bool = False
     # λ of the reconstruction's weight on the pixels that change between a target frame and the
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
@@ -363,6 +359,7 @@ UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
 UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
 UNDRAWN_KL_FREE = 6.0  # nats a transition, above what a move of a few px takes to half a pixel: ModelConfig.kl_free
+UNDRAWN_COLOUR_KINDS = 8  # ModelConfig.colour_kinds: PushT's agent is one kind at 6 and 8, three at 12
 
 
 def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
@@ -370,7 +367,8 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     video clasp did not draw, carried frames whose masks are rounded when predicting and motion
     weights, one composed frame that weighs as one predicted frame, and for its latent models (CLASP
     and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
-    the shift costs, starts at its inputs' scale and multiplies the generator's output; a
+    the shift costs and the moves of UNDRAWN_COLOUR_KINDS colour kinds, among which the motion
+    weight is shared, starts at its inputs' scale and multiplies the generator's output; a
     bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
     undrawn = variant in UNDRAWN
     latent = undrawn and not model_cfg.labeled
@@ -388,10 +386,12 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,
         "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
+        # a small agent's move weighs as much as that of what it pushes (docs/pusht.md)
+        "colour_kinds": UNDRAWN_COLOUR_KINDS if latent else model_cfg.colour_kinds,
+        "kind_weights": latent or model_cfg.kind_weights,
         # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
         "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
-        # one composition, of two moves: a carry reaches 8 px, and this agent is 11 px from where it
-        # was four frames before, on average (docs/pusht.md)
+        # one composition, of two moves: a carry reaches 8 px, PushT's agent moves 11 px in four frames
         "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
         "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
         # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
