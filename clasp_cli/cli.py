@@ -553,10 +553,10 @@ def train_cmd(
         Optional[int],
         typer.Option(
             metavar="K",
-            help="clasp, baseline: q(z) reads how far the centre of each of K colours moved, the colours of "
-            "what changes in the training frames (k-means, fitted when the run starts), beside the shift costs "
-            "where they are read, in place of the frames' encodings (default: 8 for the latent models of video "
-            "clasp did not draw, else 0: none).",
+            help="K colours of what changes in the training frames (k-means, fitted when the run starts). "
+            "clasp, baseline: q(z) reads how far the centre of each moved, beside the shift costs where they "
+            "are read, in place of the frames' encodings (default: 8 for the latent models of video clasp did "
+            "not draw, else 0: none).",
         ),
     ] = None,
     kind_weights: Annotated[
