@@ -154,7 +154,7 @@ def fit_colour_kinds(split: DataSplit, k: int) -> tuple[int, ...]:
     try:
         centres = colour_kinds(frames, k)
     except ValueError as e:
-        raise ClaspError(f"--colour-kinds {k}: {e}") from None
+        raise ClaspError(f"--colour-kinds {k}: {e} (--colour-kinds 0 reads no colours)") from None
     return tuple(int(c) for c in (centres * 255).round().clamp(0, 255).flatten().tolist())
 
 

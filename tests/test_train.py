@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import TINY, one_line_error, run_cli
@@ -19,7 +20,7 @@ from clasp_cli.errors import ClaspError
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
-from clasp_cli.train import train
+from clasp_cli.train import fit_colour_kinds, train
 
 
 def tcfg(**kw) -> TrainConfig:
@@ -425,3 +426,16 @@ def test_a_semi_supervised_run_trains_its_label_term_and_is_not_called_clasp(tin
     with pytest.raises(ClaspError, match="--labeled-in-training N applies to --model clasp or baseline"):
         sup, tsup = build_config("cpu", "supervised", labeled_in_training=2, steps=1, **TINY)
         train(tiny_plain, tmp_path / "sup", sup, tsup, show_progress=False)
+
+
+def test_colour_kinds_of_a_still_video_are_refused_with_the_way_out() -> None:
+    """Nothing changes, so there is no colour of what moves to fit: one line says how to train anyway."""
+
+    class Still:
+        frames = np.full((3, 20, 16, 16, 3), 128, np.uint8)
+
+        def __len__(self) -> int:
+            return 3
+
+    with pytest.raises(ClaspError, match=r"fewer than the 4 kinds \(--colour-kinds 0 reads no colours\)"):
+        fit_colour_kinds(Still(), 4)
