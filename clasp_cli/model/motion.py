@@ -50,8 +50,7 @@ def motion_weights(
         flat = changed.flatten(-3)  # (B, N, S²)
         share = torch.zeros_like(flat)
         for frame in (target, source):
-            x = frame.float().flatten(-2).transpose(-1, -2)  # (B, N, S², 3); ‖x − c‖² less ‖x‖²:
-            kind = (colours.pow(2).sum(1) - 2 * x @ colours.T).argmin(-1)  # (B, N, S²)
+            kind = colour_distances(frame.float().flatten(-2), colours).argmin(-2)  # (B, N, S²)
             count = torch.zeros(*flat.shape[:-1], len(colours), device=flat.device).scatter_add_(-1, kind, flat)
             share += flat / count.gather(-1, kind).clamp(min=1)
         share = share.view_as(changed)
@@ -157,6 +156,12 @@ KIND_UNIT = 4.0  # px: q(z) reads a kind's move in these, a PushT step (3.4 px a
 KIND_PRESENT = 4.0  # px of a kind in both frames at which its move counts half
 
 
+def colour_distances(x: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
+    """Squared distances (..., K, P) of pixels x (..., 3, P) to colours (K, 3), all in [0, 1]."""
+    # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², by one product (a third of the time of the differences)
+    return (x.pow(2).sum(-2, keepdim=True) - 2 * colours @ x + colours.pow(2).sum(1)[:, None]).clamp(min=0)
+
+
 def colour_kinds(frames: torch.Tensor, k: int, samples: int = 50_000) -> torch.Tensor:
     """The k colours (k, 3) of what moves in frames (N, T, 3, S, S) in [0, 1]: k-means (k-means++
     seeds, a fixed generator) on the colours of the pixels that change between consecutive frames,
@@ -194,9 +199,7 @@ def kind_moves(frames: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
     colours = colours.to(frames.device, torch.float32)
     others = torch.cdist(colours, colours) + torch.eye(len(colours), device=frames.device) * 1e9
     sigma = KIND_WIDTH * others.amin(1).clamp(1e-3, 1.0)  # (K,); one kind alone: as if another were 1 away
-    x = frames.float().flatten(0, 1).flatten(2)  # (BT, 3, S²)
-    # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², by one product (a third of the time of the differences)
-    d2 = (x.pow(2).sum(1, keepdim=True) - 2 * colours @ x + colours.pow(2).sum(1)[:, None]).clamp(min=0)
+    d2 = colour_distances(frames.float().flatten(0, 1).flatten(2), colours)  # (BT, K, S²)
     near = torch.exp(-d2 / (2 * sigma[None, :, None] ** 2))
     # and in proportion to how much nearer it is to this kind than to the others: a floor of
     # thousands of pixels, faintly near every kind, would otherwise pull each kind's centre to it
