@@ -461,7 +461,8 @@ def train_cmd(
         typer.Option(
             metavar="NATS",
             help="Nats of KL on z a transition that cost nothing, so that z is not pushed to the prior "
-            "before the decoder uses it (default: 6 for video clasp did not draw, else 0).",
+            "before the decoder uses it, and has room for the move and what it pushes (default: 12 for "
+            "video clasp did not draw, else 0).",
         ),
     ] = None,
     teacher_posterior: Annotated[

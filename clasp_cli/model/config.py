@@ -358,7 +358,7 @@ UNDRAWN = ("bair", "lerobot", "videos")
 UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
 UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
-UNDRAWN_KL_FREE = 6.0  # nats a transition, above what a move of a few px takes to half a pixel: ModelConfig.kl_free
+UNDRAWN_KL_FREE = 12.0  # nats a transition: room for a move and what it pushes (PushT's z used all of 6)
 UNDRAWN_COLOUR_KINDS = 8  # ModelConfig.colour_kinds: PushT's agent is one kind at 6 and 8, three at 12
 
 
