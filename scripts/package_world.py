@@ -2,12 +2,14 @@
 measure their tables.
 
 python scripts/package_world.py --world pusht|dmc --data DATA --clasp RUN --baseline RUN --supervised RUN \
+    [--semi RUN --command-train-semi "clasp train ... --labeled-in-training N"] \
     --maps MAPS_DIR --command-data "clasp gen-data --dataset WORLD ..." --command-train "clasp train ..."
 
 - copies each run's last checkpoint into checkpoints/PREFIX-{clasp,baseline,supervised} (no
-  optimizer; PREFIX pusht or dmc-reacher); a kind given its packaged checkpoint instead of a run
-  folder keeps it, with its step and no training record (a run folder lost with its machine);
-- fits the 100-episode maps (500 clips) of the clasp and baseline checkpoints into them, and 10-
+  optimizer; PREFIX pusht or dmc-reacher), and a semi-supervised clasp run, where one is given,
+  into checkpoints/PREFIX-semi; a kind given its packaged checkpoint instead of a run folder keeps
+  it, with its step and no training record (a run folder lost with its machine);
+- fits the 100-episode maps (500 clips) of the latent checkpoints into them, and 10-
   and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
 - measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
   in docs/figures/), transplant and the probes of z (`clasp transplant --dataset WORLD`, with the
@@ -45,6 +47,8 @@ def main() -> None:
         ap.add_argument(
             f"--{kind}", type=Path, required=True, help=f"run folder of the {kind} model, or its checkpoint"
         )
+    ap.add_argument("--semi", type=Path, help="run folder of a semi-supervised clasp (--labeled-in-training)")
+    ap.add_argument("--command-train-semi", help="the semi-supervised run's training command (with --semi)")
     ap.add_argument("--maps", type=Path, required=True, help="folder for the 10- and all-episode map copies")
     ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
     ap.add_argument("--beside", default="the three runs side by side on the 2 cores (AMD EPYC)",
@@ -52,12 +56,16 @@ def main() -> None:
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
+    if bool(args.semi) != bool(args.command_train_semi):
+        ap.error("--semi and --command-train-semi go together")
+    kinds = ("clasp", "baseline", "supervised", *(("semi",) if args.semi else ()))
+    latent = [k for k in kinds if k != "supervised"]
     world = WORLDS[args.world]
     prefix, labels = world["prefix"], world["labels"]
     data = str(args.data)
     beside = args.beside
     info = {}
-    for kind in ("clasp", "baseline", "supervised"):
+    for kind in kinds:
         given, name = getattr(args, kind), f"{prefix}-{kind}"
         if given.resolve() == (CKPTS / name).resolve():
             step = json.loads((given / "config.json").read_text())["step"]
@@ -66,7 +74,7 @@ def main() -> None:
             continue
         run = copy_run(given, name, args.data)
         info[kind] = {**run, "machine": f"{run['machine']}; {beside}"}
-    fits = {kind: fit_into(f"{prefix}-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in ("clasp", "baseline")}
+    fits = {kind: fit_into(f"{prefix}-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in latent}
     args.maps.mkdir(parents=True, exist_ok=True)
     mapped = {100: str(CKPTS / f"{prefix}-clasp")}
     for n in (labels[0], labels[2]):
@@ -76,9 +84,12 @@ def main() -> None:
         clasp("fit-map", "--checkpoint", mapped[100], "--data", data, "--labeled", str(n * CLIPS_PER_EPISODE),
               "--out", str(out))  # fmt: skip
         mapped[n] = str(out)
-    names = {k: str(CKPTS / f"{prefix}-{k}") for k in ("baseline", "clasp", "supervised")}
+    # the tables' rows in this order: the baseline, CLASP, the semi-supervised one, the supervised one
+    names = {k: str(CKPTS / f"{prefix}-{k}") for k in ("baseline", "clasp", "semi", "supervised") if k in kinds}
     ckpts = [a for c in names.values() for a in ("--checkpoint", c)]
-    servo_ckpts = [a for k in world["servo"] for a in ("--checkpoint", names[k])]
+    latent_ckpts = [a for k, c in names.items() if k != "supervised" for a in ("--checkpoint", c)]
+    servo_kinds = (*world["servo"], *(("semi",) if args.semi else ()))
+    servo_ckpts = [a for k in servo_kinds for a in ("--checkpoint", names[k])]
     steps = ["--control-steps", str(world["steps"])] if world["steps"] else []
     figure = {what: str(FIGURES / f"{args.world}-{what}.png") for what in ("prediction", "pca", "transplant")}
     FIGURES.mkdir(parents=True, exist_ok=True)
@@ -92,7 +103,7 @@ def main() -> None:
             *on,
             "--sequences",
             "300",
-            *ckpts[:4],
+            *latent_ckpts,
             "--plot",
             figure["pca"],
             "--strip",
@@ -113,9 +124,10 @@ def main() -> None:
         "transplant": f"clasp transplant --dataset {args.world} --data DATA --sequences 300 --plot pca.png --strip strip.png",
         "servo": f"clasp servo --dataset {args.world} --episodes {args.episodes} {' '.join(steps)}".strip(),
     }
-    for kind in ("clasp", "baseline", "supervised"):
+    for kind in kinds:
         name = f"{prefix}-{kind}"
-        metrics = {"checkpoint": name, **info[kind], **results, "commands": commands}
+        train = f"{args.command_train_semi} --model clasp" if kind == "semi" else commands["train"]
+        metrics = {"checkpoint": name, **info[kind], **results, "commands": {**commands, "train": train}}
         if kind in fits:
             metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
         (CKPTS / name / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -150,10 +150,11 @@ def test_the_readmes_dmc_servo_runs_as_typed(tmp_path: Path) -> None:
     assert doc["final_distance_px"] < doc["start_distance_px"]  # the example ends nearer its goal
 
 
-@pytest.mark.parametrize("name", ["pusht-clasp", "pusht-baseline", "pusht-supervised"])
+@pytest.mark.parametrize("name", ["pusht-clasp", "pusht-baseline", "pusht-semi", "pusht-supervised"])
 def test_every_pusht_checkpoint_predicts_from_a_start_image_with_2d_moves(name: str, tmp_path: Path) -> None:
     """`clasp predict START --actions` with moves as a JSON list of (dx, dy) pairs, in env px; the
-    supervised model, which draws the agent, carries it to the right as told."""
+    supervised model, and the semi-supervised one whose z holds the move, carry the agent to the
+    right as told."""
     from clasp_cli.media import read_frames
     from clasp_cli.perceive.pusht import detect_agent
 
@@ -164,7 +165,7 @@ def test_every_pusht_checkpoint_predicts_from_a_start_image_with_2d_moves(name: 
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["frames"] == 4 and doc["actions"][0] == pytest.approx([30, 0], abs=1e-3)  # the start, then 3
-    if name == "pusht-supervised":
+    if name in ("pusht-supervised", "pusht-semi"):
         made, given = read_frames(out), read_frames(EXAMPLES / "pusht-start.png")
         start = detect_agent(given)[0] * made.shape[1] / given.shape[1]
         last = detect_agent(made[-1:])[0]

@@ -107,7 +107,7 @@ def efficiency_plot(path: Path, rows: list[dict], ylabel: str) -> None:
     efficiency_figure(path, series, ylabel)
 
 
-PUSHT_SERVO_DEFAULTS = ("pusht-clasp", "pusht-supervised")
+PUSHT_SERVO_DEFAULTS = ("pusht-clasp", "pusht-semi", "pusht-supervised")
 
 
 @threads(1)  # one plan at a time, each small: one thread (clasp_cli.device.threads)

@@ -29,8 +29,8 @@ from clasp_cli.perceive.pusht import detect_agent, detect_block, to_px
 from clasp_cli.progress import progress_iter
 from clasp_cli.sim.pusht import ENV_STATE, WORLD_PX
 
-PREDICT_DEFAULTS = ("pusht-baseline", "pusht-clasp", "pusht-supervised")
-TRANSPLANT_DEFAULTS = ("pusht-baseline", "pusht-clasp")
+PREDICT_DEFAULTS = ("pusht-baseline", "pusht-clasp", "pusht-semi", "pusht-supervised")
+TRANSPLANT_DEFAULTS = ("pusht-baseline", "pusht-clasp", "pusht-semi")
 # gen-data pusht's T pose (x, y, angle) per frame; datasets made before it was named as lerobot names it.
 BLOCK_POSE = (f"{ENV_STATE}[0:3]", "observation.block_pose[0:3]")
 PUSHED_PX = 1.0  # a clip whose T's centroid moves more than this (model px) over its future is pushed
