@@ -421,7 +421,8 @@ def train_cmd(
         typer.Option(
             metavar="N",
             help="Semi-supervised (clasp or baseline; never called CLASP in a table): the first N training "
-            "sequences keep their labels, and c·‖MLP(z) − u‖² is added on them.",
+            "sequences (of LeRobot data or videos: 20-frame clips, in episode order) keep their labels, and "
+            "c·‖MLP(z) − u‖² is added on them.",
         ),
     ] = None,
     label_weight: Annotated[
