@@ -58,7 +58,8 @@ def main() -> None:
     args = ap.parse_args()
     if bool(args.semi) != bool(args.command_train_semi):
         ap.error("--semi and --command-train-semi go together")
-    kinds = ("clasp", "baseline", "supervised", *(("semi",) if args.semi else ()))
+    semi = ("semi",) if args.semi else ()  # the semi-supervised checkpoint, where one is given
+    kinds = ("clasp", "baseline", "supervised", *semi)
     latent = [k for k in kinds if k != "supervised"]
     world = WORLDS[args.world]
     prefix, labels = world["prefix"], world["labels"]
@@ -88,8 +89,7 @@ def main() -> None:
     names = {k: str(CKPTS / f"{prefix}-{k}") for k in ("baseline", "clasp", "semi", "supervised") if k in kinds}
     ckpts = [a for c in names.values() for a in ("--checkpoint", c)]
     latent_ckpts = [a for k, c in names.items() if k != "supervised" for a in ("--checkpoint", c)]
-    servo_kinds = (*world["servo"], *(("semi",) if args.semi else ()))
-    servo_ckpts = [a for k in servo_kinds for a in ("--checkpoint", names[k])]
+    servo_ckpts = [a for k in (*world["servo"], *semi) for a in ("--checkpoint", names[k])]
     steps = ["--control-steps", str(world["steps"])] if world["steps"] else []
     figure = {what: str(FIGURES / f"{args.world}-{what}.png") for what in ("prediction", "pca", "transplant")}
     FIGURES.mkdir(parents=True, exist_ok=True)
