@@ -89,7 +89,7 @@ def main() -> None:
     names = {k: str(CKPTS / f"{prefix}-{k}") for k in ("baseline", "clasp", "semi", "supervised") if k in kinds}
     ckpts = [a for c in names.values() for a in ("--checkpoint", c)]
     latent_ckpts = [a for k, c in names.items() if k != "supervised" for a in ("--checkpoint", c)]
-    servo_ckpts = [a for k in (*world["servo"], *semi) for a in ("--checkpoint", names[k])]
+    servo_ckpts = [a for k, c in names.items() if k in (*world["servo"], *semi) for a in ("--checkpoint", c)]
     steps = ["--control-steps", str(world["steps"])] if world["steps"] else []
     figure = {what: str(FIGURES / f"{args.world}-{what}.png") for what in ("prediction", "pca", "transplant")}
     FIGURES.mkdir(parents=True, exist_ok=True)
