@@ -14,6 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from clasp_cli.model.composition import compose, composition_sources, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
 from clasp_cli.model.motion import changed_pixels, kind_moves, motion_weights, reconstruction, shift_costs, shift_votes
@@ -220,25 +221,6 @@ class CLASP(WorldModel):
             out.append(prev)
         return torch.stack(out, dim=1), state
 
-    def composition_targets(self, n_frames: int) -> list[int]:
-        """The frames L_comp reconstructs: jC for j = 1, 2, ... within the sequence (the first
-        comp_frames of them, where set), each decoded in one generator step from frame 0 with ν_j,
-        the composition of z_1 … z_jC."""
-        c, count = self.cfg.comp_len, self.cfg.comp_frames
-        targets = list(range(c, n_frames, c)) if self.cfg.composable else []
-        return targets[:count] if count else targets
-
-    def compose(self, z: torch.Tensor, targets: list[int]) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """MLP_comp folded over z_1, z_2, ... from the sequence start: q(ν_j) = (mu, logvar) of the
-        composition of the latents up to each target frame (z (B, T-1, z_dim), z_t at index t-1)."""
-        mu, logvar = self.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))
-        out = [(mu, logvar)] if 2 in targets else []
-        for i in range(2, max(targets)):
-            mu, logvar = self.composer(torch.cat([sample(mu, logvar), z[:, i]], dim=-1))
-            if i + 1 in targets:
-                out.append((mu, logvar))
-        return out
-
     # --- the objective: L_pred + β_z·KL(z) + L_comp + β_ν·KL(ν) ---------------------------------
 
     def prediction_term(
@@ -255,20 +237,21 @@ class CLASP(WorldModel):
     def composition_term(
         self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """L_comp (weighted) and the mean KL of the composed latents: frame jC decoded from frame 0
-        with ν_j."""
-        targets = self.composition_targets(frames.shape[1])
-        q = self.compose(z, targets)
+        """L_comp (weighted) and the mean KL of the composed latents: frame jC decoded with ν_j
+        from its source frame (composition_sources)."""
+        targets = composition_targets(self.cfg, frames.shape[1])
+        sources = composition_sources(self.cfg, targets)
+        q = compose(self.composer, self.cfg, z, targets)
         nu = torch.stack([sample(mu, logvar) for mu, logvar in q], dim=1)  # (B, J, z_dim)
         b, j = nu.shape[:2]
-        g0 = g[:, :1].expand(-1, j, -1).flatten(0, 1)[:, None]
+        g_src = g[:, sources].flatten(0, 1)[:, None]
         flag = 1.0 if self.cfg.comp_indicator else 0.0
-        g_comp = self.unroll(g0, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
-        first = frames[:, :1].expand(-1, j, -1, -1, -1)
-        feats = skips if not self.moves else [f[:, :1].expand(-1, j, *f.shape[2:]) for f in skips]
-        x_hat = self.frames_from(g_comp, first, feats)
+        g_comp = self.unroll(g_src, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
+        source = frames[:, sources]
+        feats = skips if not self.moves else [f[:, sources] for f in skips]
+        x_hat = self.frames_from(g_comp, source, feats)
         kl_nu = torch.stack([kl_std_normal(mu, logvar).mean() for mu, logvar in q]).mean()
-        return self.reconstruction(x_hat, frames[:, targets], first)[0], kl_nu
+        return self.reconstruction(x_hat, frames[:, targets], source)[0], kl_nu
 
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
@@ -292,7 +275,7 @@ class CLASP(WorldModel):
         kl_z = kl_std_normal(mu, logvar).mean()
         loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
-        composed = self.composition_targets(frames.shape[1])
+        composed = composition_targets(cfg, frames.shape[1])
         if composed:
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
             share = len(composed) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0  # of the predicted frames

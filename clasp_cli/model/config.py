@@ -43,6 +43,7 @@ class ModelConfig:
     # frames). With one composed frame among fourteen, that share taught a carried decoder to erase
     # the agent rather than carry it (docs/pusht.md).
     comp_per_frame: bool = False
+    comp_segments: bool = False  # frame jC decoded from (j-1)C, not from 0 (model/composition.py)
     # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
@@ -290,14 +291,12 @@ class TrainConfig:
         return asdict(self)
 
 
-# Sizes and schedules. cpu: the defaults, sized for 2 CPU cores (docs/results.md for the cost).
 # c of the semi-supervised term. A z that says nothing leaves an error of about 0.5 a transition (the
-# moves' variance over their scale); carrying a 2-D move to a tenth of its range costs about 4.6 nats
-# of KL. At c = 10 that is 5 against 4.6, and on PushT z stayed unused (KL_z 0.01 at step 456);
-# at 100 the labels win. Not tuned further (docs/pusht.md).
+# moves' variance over their scale); carrying a 2-D move to a tenth of its range costs about 4.6 nats of
+# KL. At c = 10 (5 against 4.6) PushT's z stayed unused (KL_z 0.01 at step 456); at 100 the labels win.
 SEMI_SUPERVISED_WEIGHT = 100.0
-PRESETS: dict[str, dict] = {
-    "cpu": {"model": {}, "train": {}},
+PRESETS: dict[str, dict] = {  # sizes and schedules
+    "cpu": {"model": {}, "train": {}},  # the defaults, sized for 2 CPU cores (docs/results.md)
     # The appendix's sizes (SVG's DCGAN encoder/decoder, LSTM 2×256), for GPUs.
     "paper": {
         "model": {"widths": (64, 128, 256, 512)},
@@ -397,4 +396,5 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
         # carrying decoder to erase the agent (docs/pusht.md)
         "comp_per_frame": undrawn or model_cfg.comp_per_frame,
+        "comp_segments": model_cfg.comp_segments,
     }
