@@ -495,14 +495,6 @@ def train_cmd(
             help="clasp: compose only the first N of frames C, 2C, … (0: all; default: 0, 1 for video clasp did not draw).",
         ),
     ] = None,
-    comp_segments: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--comp-segments/--comp-from-start",
-            help="clasp: decode frame jC from frame (j-1)C with the composition of the C latents between "
-            "them (the paper's spans), or from frame 0 with that of all jC (default: from the start).",
-        ),
-    ] = None,
     posterior_shifts: Annotated[
         Optional[bool],
         typer.Option(
@@ -688,7 +680,6 @@ def train_cmd(
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,
-               "comp_segments": comp_segments,
                "colour_kinds": colour_kinds, "kind_weights": kind_weights},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip

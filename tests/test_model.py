@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.composition import compose, composition_sources, composition_targets
+from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import (
@@ -41,7 +41,7 @@ def test_loss_is_finite_and_reports_its_parts(kind: str) -> None:
 def test_composition_decodes_frame_jC_from_frame_0() -> None:
     """L_comp compares the composition of z_1..z_jC, decoded in one step from frame 0, with frame jC."""
     cfg = ModelConfig(**TINY, comp_len=4)
-    assert composition_targets(cfg, 15) == [4, 8, 12] and composition_sources(cfg, [4, 8, 12]) == [0, 0, 0]
+    assert composition_targets(cfg, 15) == [4, 8, 12]
     assert composition_targets(cfg, 13) == [4, 8, 12]
     assert composition_targets(cfg, 12) == [4, 8]
     assert composition_targets(ModelConfig(**TINY, kind="baseline"), 15) == []
@@ -69,39 +69,7 @@ def test_composition_decodes_frame_jC_from_frame_0() -> None:
         g_other[:, 1:] += 1.0
         assert comp(x, g_from) != base and comp(x, g_other) == base
         # and the ν that decodes it composes exactly the C latents before it
-        assert len(compose(m.composer, m.cfg, z, [2, 4])) == 2 and compose(m.composer, m.cfg, z, [2, 4])[0][
-            0
-        ].shape == (2, 10)
-
-
-def test_segments_compose_each_span_of_C_moves_from_its_own_start() -> None:
-    """With comp_segments, ν_j composes z of frames (j-1)C+1 … jC only, and frame jC is decoded
-    from frame (j-1)C: the latents and the encodings outside a span do not reach its term."""
-    cfg = ModelConfig(**TINY, comp_len=2, comp_segments=True)
-    assert composition_targets(cfg, 7) == [2, 4, 6] and composition_sources(cfg, [2, 4, 6]) == [0, 2, 4]
-    torch.manual_seed(0)
-    m = CLASP(cfg).eval()
-    x = frames(2, 7)
-    with torch.no_grad():
-        g, skips = m.encode(x)
-        z = m.infer(x, g)[0]
-        nu = [mu for mu, _ in compose(m.composer, cfg, z, [2, 4, 6])]
-        z_early = z.clone()
-        z_early[:, 0] += 1.0
-        nu_early = [mu for mu, _ in compose(m.composer, cfg, z_early, [2, 4, 6])]
-        assert (
-            not torch.equal(nu_early[0], nu[0]) and torch.equal(nu_early[1], nu[1]) and torch.equal(nu_early[2], nu[2])
-        )
-
-        def comp(g_: torch.Tensor) -> float:
-            torch.manual_seed(1)
-            return m.composition_term(x, g_, skips, z)[0].item()
-
-        base = comp(g)
-        g_source, g_between = g.clone(), g.clone()
-        g_source[:, 2] += 1.0  # frame 2 is the source of frame 4
-        g_between[:, [1, 3, 5]] += 1.0  # no span starts there
-        assert comp(g_source) != base and comp(g_between) == base
+        assert len(compose(m.composer, z, [2, 4])) == 2 and compose(m.composer, z, [2, 4])[0][0].shape == (2, 10)
 
 
 def test_the_loss_is_its_named_terms() -> None:

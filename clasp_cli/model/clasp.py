@@ -14,7 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from clasp_cli.model.composition import compose, composition_sources, composition_targets
+from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
 from clasp_cli.model.motion import changed_pixels, kind_moves, motion_weights, reconstruction, shift_costs, shift_votes
@@ -237,21 +237,20 @@ class CLASP(WorldModel):
     def composition_term(
         self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """L_comp (weighted) and the mean KL of the composed latents: frame jC decoded with ν_j
-        from its source frame (composition_sources)."""
+        """L_comp (weighted) and the mean KL of the composed latents: frame jC decoded from frame 0
+        with ν_j."""
         targets = composition_targets(self.cfg, frames.shape[1])
-        sources = composition_sources(self.cfg, targets)
-        q = compose(self.composer, self.cfg, z, targets)
+        q = compose(self.composer, z, targets)
         nu = torch.stack([sample(mu, logvar) for mu, logvar in q], dim=1)  # (B, J, z_dim)
         b, j = nu.shape[:2]
-        g_src = g[:, sources].flatten(0, 1)[:, None]
+        g0 = g[:, :1].expand(-1, j, -1).flatten(0, 1)[:, None]
         flag = 1.0 if self.cfg.comp_indicator else 0.0
-        g_comp = self.unroll(g_src, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
-        source = frames[:, sources]
-        feats = skips if not self.moves else [f[:, sources] for f in skips]
-        x_hat = self.frames_from(g_comp, source, feats)
+        g_comp = self.unroll(g0, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
+        first = frames[:, :1].expand(-1, j, -1, -1, -1)
+        feats = skips if not self.moves else [f[:, :1].expand(-1, j, *f.shape[2:]) for f in skips]
+        x_hat = self.frames_from(g_comp, first, feats)
         kl_nu = torch.stack([kl_std_normal(mu, logvar).mean() for mu, logvar in q]).mean()
-        return self.reconstruction(x_hat, frames[:, targets], source)[0], kl_nu
+        return self.reconstruction(x_hat, frames[:, targets], first)[0], kl_nu
 
     def loss(
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None

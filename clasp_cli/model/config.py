@@ -43,7 +43,6 @@ class ModelConfig:
     # frames). With one composed frame among fourteen, that share taught a carried decoder to erase
     # the agent rather than carry it (docs/pusht.md).
     comp_per_frame: bool = False
-    comp_segments: bool = False  # frame jC decoded from (j-1)C, not from 0 (model/composition.py)
     # The paper's β_z = 1e-2 leaves z carrying the pose here; 1.0 (in our units: a summed-pixel
     # likelihood) makes it the action (docs/experiments.md).
     beta_z: float = 1.0
@@ -236,6 +235,7 @@ _REMOVED = {
     "comp_prefix": True,
     "posterior_sigma": 1.0,
     "hard_masks": False,
+    "comp_segments": False,
 }
 
 
@@ -396,5 +396,4 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
         # carrying decoder to erase the agent (docs/pusht.md)
         "comp_per_frame": undrawn or model_cfg.comp_per_frame,
-        "comp_segments": model_cfg.comp_segments,
     }
