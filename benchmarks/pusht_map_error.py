@@ -41,6 +41,8 @@ def rollouts(model: torch.nn.Module, frames: np.ndarray, cond_z: np.ndarray, z: 
 
 def measure(spec: str, data: Path, clips_n: int) -> dict:
     model, maps, path, _ = load_predictor(spec, "cpu", "video")
+    if maps is None:
+        raise SystemExit(f"{path}: a labeled model has no latent to read; give a latent model with its map")
     _, clips = open_pusht(data, model.cfg.image_size, clips_n)
     task = PredictionTask(clips, COND, FUTURE)
     end = COND + FUTURE

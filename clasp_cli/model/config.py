@@ -294,6 +294,7 @@ class TrainConfig:
 # c of the semi-supervised term. A z that says nothing leaves an error of about 0.5 a transition (the
 # moves' variance over their scale); carrying a 2-D move to a tenth of its range costs about 4.6 nats of
 # KL. At c = 10 (5 against 4.6) PushT's z stayed unused (KL_z 0.01 at step 456); at 100 the labels win.
+# Not tuned further (docs/pusht.md).
 SEMI_SUPERVISED_WEIGHT = 100.0
 PRESETS: dict[str, dict] = {  # sizes and schedules
     "cpu": {"model": {}, "train": {}},  # the defaults, sized for 2 CPU cores (docs/results.md)
