@@ -1,4 +1,4 @@
-"""Where a latent PushT model's action-driven prediction loses to its own-z rollouts.
+"""Which z drives a latent PushT model's rollout nearer: q(z)'s own reading of the clip, or MLP_lat's of its moves.
 
 python benchmarks/pusht_map_error.py --data DIR --checkpoint CKPT [--checkpoint CKPT2 ...] [--clips 100]
 
