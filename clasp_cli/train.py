@@ -37,7 +37,8 @@ from clasp_cli.model.checkpoint import (
     set_rng_state,
 )
 from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.config import ModelConfig, TrainConfig, data_defaults
+from clasp_cli.model.config import ModelConfig, TrainConfig
+from clasp_cli.model.data_defaults import data_defaults
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import colour_kinds
 from clasp_cli.model.tensors import to_tensor

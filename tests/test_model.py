@@ -613,3 +613,16 @@ def test_a_96_px_model_makes_96_px_frames_and_other_sizes_are_refused() -> None:
     assert out.shape == (1, 3, 3, 96, 96)
     with pytest.raises(ValueError, match="halve down"):
         ModelConfig(**TINY, image_size=80).check()
+
+
+def test_a_128_px_run_takes_a_fifth_narrower_width_and_makes_128_px_frames() -> None:
+    cfg, _ = build_config(image_size=128)
+    assert cfg.widths == (8, *ModelConfig.widths)
+    assert build_config(image_size=96)[0].widths == ModelConfig.widths
+    with pytest.raises(ValueError, match="halve down"):  # widths given are kept as given
+        build_config(image_size=128, widths=(4, 8, 8, 16))
+    tiny = {**TINY, "widths": (2, *TINY["widths"])}
+    m = CLASP(ModelConfig(**tiny, image_size=128)).eval()
+    with torch.no_grad():
+        out = m.generate(torch.rand(1, 2, 3, 128, 128), torch.randn(1, 3, 10))
+    assert out.shape == (1, 3, 3, 128, 128)

@@ -218,12 +218,21 @@ _MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
     """The side of the encoder's innermost feature map: the image halved once per width, down to 4
-    (64 px, 128 px) or 6 (96 px, LeRobot's pusht)."""
+    (64 px; 128 px with a fifth width) or 6 (96 px, LeRobot's pusht)."""
     n = len(widths)
     base = image_size // 2**n
     if base not in (4, 6) or base * 2**n != image_size:
         raise ValueError(f"image size {image_size} with {n} widths does not halve down to 4×4 or 6×6 (64, 96, 128 px)")
     return base
+
+
+def fit_widths(image_size: int, widths: tuple[int, ...]) -> tuple[int, ...]:
+    """A preset's widths for a larger frame: a level of half the first width in front for each
+    halving the frame needs beyond them (128 px: one), so that what is learned per pixel keeps its
+    cost and the innermost map its side."""
+    while image_size // 2 ** len(widths) > 6 and image_size % 2 ** (len(widths) + 1) == 0:
+        widths = (max(1, widths[0] // 2), *widths)
+    return widths
 
 
 # Fields of earlier configs: the experiments whose code is gone (docs/experiments.md), each at the
@@ -342,59 +351,9 @@ def build_config(
         raise ValueError(f"unknown configuration fields: {sorted(unknown)}")
     p = PRESETS[preset]
     model_fields = {**p["model"], **OBJECTIVES[objective], **{k: v for k, v in given.items() if k in _MODEL_FIELDS}}
+    if "image_size" in model_fields and "widths" not in given:
+        model_fields["widths"] = fit_widths(model_fields["image_size"], model_fields.get("widths", ModelConfig.widths))
     model = ModelConfig(kind=kind, **model_fields)  # type: ignore[arg-type]
     train = replace(TrainConfig(**p["train"]), **{k: v for k, v in given.items() if k in _TRAIN_FIELDS})
     model.check()
     return model, train
-
-
-# What the decoder copies through skips: a static textured scene (the paper's choice, App. B), and
-# any video clasp did not draw.
-TEXTURED = ("backgrounds", "bair", "lerobot", "videos")
-# Video clasp did not draw, whose agent may be small in the frame (PushT's disc is 12 of 4,096
-# pixels, cheaper to leave out than to draw): frames are predicted by carrying the previous one's
-# pixels, and the pixels that change weigh 1 + λ (docs/pusht.md).
-UNDRAWN = ("bair", "lerobot", "videos")
-UNDRAWN_MOTION_WEIGHT = 10.0
-UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
-UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
-UNDRAWN_KL_FREE = 12.0  # nats a transition: room for a move and what it pushes (PushT's z used all of 6)
-UNDRAWN_COLOUR_KINDS = 8  # ModelConfig.colour_kinds: PushT's agent is one kind at 6 and 8, three at 12
-
-
-def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
-    """The model fields a new run takes from its data's kind: decoder skips for textured scenes; for
-    video clasp did not draw, carried frames whose masks are rounded when predicting and motion
-    weights, one composed frame that weighs as one predicted frame, and for its latent models (CLASP
-    and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
-    the shift costs and the moves of UNDRAWN_COLOUR_KINDS colour kinds, among which the motion
-    weight is shared, starts at its inputs' scale and multiplies the generator's output; a
-    bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
-    undrawn = variant in UNDRAWN
-    latent = undrawn and not model_cfg.labeled
-    return {
-        "skips": model_cfg.skips or variant in TEXTURED,
-        "output": "carry" if undrawn else model_cfg.output,
-        "round_masks": undrawn or model_cfg.round_masks,
-        "rigid_carry": model_cfg.rigid_carry,
-        "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
-        "posterior_frames": model_cfg.posterior_frames,
-        "posterior_shifts": latent or model_cfg.posterior_shifts,
-        "shift_votes": model_cfg.shift_votes,
-        "vote_weights": model_cfg.vote_weights,
-        "posterior_unit": latent or model_cfg.posterior_unit,
-        "latent_transform": latent or model_cfg.latent_transform,
-        "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,
-        "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
-        # a small agent's move weighs as much as that of what it pushes (docs/pusht.md)
-        "colour_kinds": UNDRAWN_COLOUR_KINDS if latent else model_cfg.colour_kinds,
-        "kind_weights": latent or model_cfg.kind_weights,
-        # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
-        "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
-        # one composition, of two moves: a carry reaches 8 px, PushT's agent moves 11 px in four frames
-        "comp_len": UNDRAWN_COMP_LEN if undrawn else model_cfg.comp_len,
-        "comp_frames": UNDRAWN_COMP_FRAMES if undrawn else model_cfg.comp_frames,
-        # and that composed frame weighs as one predicted frame: as all fourteen, it taught the
-        # carrying decoder to erase the agent (docs/pusht.md)
-        "comp_per_frame": undrawn or model_cfg.comp_per_frame,
-    }
