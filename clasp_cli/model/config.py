@@ -227,9 +227,9 @@ def base_size(image_size: int, widths: tuple[int, ...]) -> int:
 
 
 def fit_widths(image_size: int, widths: tuple[int, ...]) -> tuple[int, ...]:
-    """A preset's widths for a larger frame: a level of half the first width in front for each
-    halving the frame needs beyond them (128 px: one), so that what is learned per pixel keeps its
-    cost and the innermost map its side."""
+    """A preset's widths for a frame larger than they halve down to: a level of half the first width
+    in front for each halving more the frame needs (128 px: one), so that the innermost map keeps
+    its side and the added full-size layer is the narrowest."""
     while image_size // 2 ** len(widths) > 6 and image_size % 2 ** (len(widths) + 1) == 0:
         widths = (max(1, widths[0] // 2), *widths)
     return widths
