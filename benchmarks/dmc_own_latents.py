@@ -7,6 +7,9 @@ transplant can do, since a donor's z can say no more. Prints JSON per checkpoint
 predicted frames in which the ruler sees the arm, and the fingertip error against the recorded one
 (a frame with no arm counts as the arm left where it was) beside the start state's, in px of the
 model's frames. --strip writes the first three clips' true frames over each model's own-z rollouts.
+For a composable model it also says what the composition composes, on the clips' first three
+frames: the linear R² of MLP_comp(z_1, z_2)'s mean from z_2 alone, and of the posterior of the
+two-step pair (frames 0 and 2) from z_2: both near 1 when z says only where a move ends.
 """
 
 import argparse
@@ -17,10 +20,12 @@ import numpy as np
 import torch
 
 from clasp_cli.eval.dmc_tables import open_dmc
+from clasp_cli.eval.latent import linear_r2
 from clasp_cli.eval.pusht_tables import STRIP_CLIPS, clip_strip
 from clasp_cli.media import write_image
 from clasp_cli.model.checkpoint import load_model
 from clasp_cli.model.inference import transplant
+from clasp_cli.model.tensors import to_tensor
 
 COND, FUTURE = 5, 10
 
@@ -50,10 +55,28 @@ def main() -> None:
             "fingertip_error_px": round(float(err.mean()), 3),
             "start_state_px": round(float(start.mean()), 3),
         }
+        if model.cfg.composable:
+            result[str(path)].update(composed_from_the_last(model, clips.frames[:, :3]))
     if args.strip is not None:
         truth = clips.frames[:STRIP_CLIPS, COND : COND + FUTURE]
         write_image(args.strip, clip_strip(truth, shown, [f"own z: {p.parent.name}" for p in args.checkpoint], "truth"))
     print(json.dumps(result, indent=2))
+
+
+@torch.no_grad()
+def composed_from_the_last(model: torch.nn.Module, frames: np.ndarray) -> dict:
+    """How much of a composed latent, and of the latent of a two-step pair, the second step's z
+    alone says (linear R², two folds), on clips' first three frames (N, 3, S, S, 3)."""
+    x = to_tensor(frames)
+    z = model.posterior_means(x)  # (N, 2, z_dim): frames 0 → 1 and 1 → 2
+    nu = model.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))[0]
+    pair = model.posterior_means(x[:, [0, 2]])[:, 0]  # frames 0 → 2 in one step
+    z2 = z[:, 1].double().numpy()
+    return {
+        "r2_composed_from_z2": round(linear_r2(z2, nu.double().numpy()), 3),
+        "r2_composed_from_z1": round(linear_r2(z[:, 0].double().numpy(), nu.double().numpy()), 3),
+        "r2_two_step_pair_from_z2": round(linear_r2(z2, pair.double().numpy()), 3),
+    }
 
 
 if __name__ == "__main__":

@@ -120,7 +120,6 @@ LIMITS: dict[str, Limit] = {
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
-    "keypoints": Limit(0, 32),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
     "threads": Limit(0, 1024),
@@ -579,29 +578,6 @@ def train_cmd(
             "whole-pixel shift (default: 2).",
         ),
     ] = None,
-    keypoints: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="K",
-            help="The encoder finds K points (a spatial softmax) that the generator carries and the decoder "
-            "reads as maps, so that a thin part is placed by coordinates (default: 0, none).",
-        ),
-    ] = None,
-    posterior_keypoints: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--posterior-keypoints/--no-posterior-keypoints",
-            help="With --keypoints: q(z) reads only how the keypoints moved, so that z says a move and "
-            "not a place (default: off).",
-        ),
-    ] = None,
-    keypoint_steps: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--keypoint-steps/--no-keypoint-steps",
-            help="With --keypoints: the generator adds its output to the keypoints it read (default: off).",
-        ),
-    ] = None,
     rigid_carry: Annotated[
         Optional[bool],
         typer.Option(
@@ -672,8 +648,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, keypoints=keypoints, posterior_keypoints=posterior_keypoints,
-            keypoint_steps=keypoint_steps,
+            z_dim=z_dim,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

@@ -18,14 +18,7 @@ from clasp_cli.model.motion import (
     shift_costs,
     shift_votes,
 )
-from clasp_cli.model.networks import (
-    KEYPOINT_GAIN,
-    GaussianMLP,
-    PixelMover,
-    keypoint_maps,
-    kl_std_normal,
-    spatial_softmax,
-)
+from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -633,42 +626,3 @@ def test_a_128_px_run_takes_a_fifth_narrower_width_and_makes_128_px_frames() -> 
     with torch.no_grad():
         out = m.generate(torch.rand(1, 2, 3, 128, 128), torch.randn(1, 3, 10))
     assert out.shape == (1, 3, 3, 128, 128)
-
-
-def test_a_keypoint_is_the_place_of_its_maps_peak_and_is_drawn_there() -> None:
-    logits = torch.full((1, 2, 16, 16), -30.0)
-    logits[0, 0, 3, 10] = 30.0  # row 3, column 10
-    logits[0, 1, 12, 1] = 30.0
-    points = spatial_softmax(logits)
-    centre = lambda i: (i + 0.5) / 16 * 2 - 1  # noqa: E731
-    assert torch.allclose(points[0], torch.tensor([centre(10), centre(3), centre(1), centre(12)]), atol=1e-4)
-    maps = keypoint_maps(points, 16)
-    assert maps.shape == (1, 2, 16, 16)
-    assert [divmod(int(m.argmax()), 16) for m in maps[0]] == [(3, 10), (12, 1)]
-    assert maps.max() <= 1.0 and maps[0, 0, 3, 10] > 0.99
-
-
-@pytest.mark.parametrize("kind", ["clasp", "supervised"])
-def test_with_keypoints_g_begins_with_points_the_decoder_places_and_all_of_it_trains(kind: str) -> None:
-    torch.manual_seed(0)
-    k = 3
-    m = CLASP(ModelConfig(**TINY, kind=kind, keypoints=k, comp_len=2))
-    x = frames()
-    g, _ = m.encode(x)
-    assert g.shape[-1] == 16 and g[..., : 2 * k].abs().max() < 1.0
-    # the points are the spatial softmax of the encoder's quarter-size features
-    feats = m.encoder(x.flatten(0, 1))[1]
-    assert torch.allclose(
-        g.flatten(0, 1)[:, : 2 * k], spatial_softmax(KEYPOINT_GAIN * m.encoder.points(feats[1])), atol=1e-5
-    )
-    m.eval()
-    moved = g[:, :1].clone()
-    moved[..., : 2 * k] = -moved[..., : 2 * k]  # the same g but for where its points are
-    skips = m.encode(x)[1]
-    assert not torch.allclose(m.decode(g[:, :1], skips), m.decode(moved, skips))
-    m.train()
-    loss, _ = m.loss(x, actions=torch.randn(2, 4) if kind == "supervised" else None)
-    loss.backward()
-    assert m.encoder.points.weight.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="keypoints take 2 of g's 16"):
-        ModelConfig(**TINY, keypoints=8).check()

@@ -55,7 +55,7 @@ class CLASP(WorldModel):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim, keypoints=cfg.keypoints)
+        self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
         # Moved frames: the decoder reads the previous frame's features (skips) to place its masks.
         self.moves = cfg.output != "draw"
         self.mover = (
@@ -75,7 +75,7 @@ class CLASP(WorldModel):
         if cfg.colour_kinds:  # their colours (kind_colours, RGB 0..255) are fitted on the training frames
             self.register_buffer("kind_colours", torch.tensor(cfg.kind_colours).view(-1, 3) / 255.0, persistent=False)
         mask_bias = self.mover.mask_bias if self.mover is not None else ()
-        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias, cfg.keypoints)
+        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
         if cfg.transforms:
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         if cfg.supervised:
@@ -86,7 +86,6 @@ class CLASP(WorldModel):
             )
             motion = cfg.posterior_shifts or cfg.colour_kinds  # read in place of the encodings g
             reads = cfg.g_dim if cfg.posterior_frames else 0 if motion else 2 * cfg.g_dim
-            reads = 2 * cfg.keypoints if cfg.posterior_keypoints else reads
             reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.colour_kinds
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
@@ -165,9 +164,6 @@ class CLASP(WorldModel):
         are g (B, T, g_dim): (mu, logvar), each (B, T-1, z_dim)."""
         b, t = frames.shape[:2]
         feats = []
-        if self.cfg.posterior_keypoints:
-            points = g[..., : 2 * self.cfg.keypoints]
-            return self.posterior(points[:, 1:] - points[:, :-1])
         if self.pair_encoder is not None:
             pairs = torch.cat([frames[:, 1:], frames[:, :-1]], dim=2).flatten(0, 1)  # (B·(T-1), 6, S, S)
             feats.append(self.pair_encoder(pairs)[0].view(b, t - 1, -1))
@@ -222,9 +218,6 @@ class CLASP(WorldModel):
             prev, state = self.generator(torch.cat([inp, latents[:, t], flag], dim=-1), state)
             if self.cfg.transforms:
                 prev = self.transform(prev, latents[:, t])
-            if self.cfg.keypoint_steps:
-                n = 2 * self.cfg.keypoints
-                prev = torch.cat([inp[:, :n] + prev[:, :n], prev[:, n:]], dim=-1)
             out.append(prev)
         return torch.stack(out, dim=1), state
 

@@ -70,17 +70,6 @@ class ModelConfig:
     # kernels that carry the agent in one product, not through two LSTM layers (docs/pusht.md).
     latent_transform: bool = False
     skips: bool = False  # decoder skip connections from the first frame (static textured scenes)
-    # g's first 2·keypoints values are the (x, y) of as many points the encoder finds (a spatial
-    # softmax over its features at a quarter of the frame's size), which the decoder also reads as
-    # Gaussian maps: a thin link is placed by coordinates the generator carries, where a decoder
-    # from a flat vector must learn to turn numbers into places. 0: none.
-    keypoints: int = 0
-    # q(z) reads only how the keypoints moved between the two frames, in place of the encodings:
-    # z can say how things moved but not where they are, which the generator must then carry.
-    posterior_keypoints: bool = False
-    # The generator's keypoints are those it read plus its output: a rollout keeps the points where
-    # they were unless it moves them, and a move is added to a place.
-    keypoint_steps: bool = False
     # How a predicted frame is made. draw: decoded from the generator's state alone (SVG). move: the
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
     # masks that the decoder places from that frame's features (CDNA), so that a small agent moves
@@ -202,10 +191,6 @@ class ModelConfig:
             raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
         if self.vote_weights and not self.shift_votes:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
-        if (self.posterior_keypoints or self.keypoint_steps) and not self.keypoints:
-            raise ValueError("posterior_keypoints and keypoint_steps are of the keypoints: they need keypoints")
-        if 2 * self.keypoints >= self.g_dim:
-            raise ValueError(f"keypoints take 2 of g's {self.g_dim} values each: {self.keypoints} leave none")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
         if self.kind_weights and not self.colour_kinds:
@@ -228,7 +213,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "keypoints"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:

@@ -12,49 +12,11 @@ from clasp_cli.model.config import base_size
 LEAK = 0.2
 
 
-# A keypoint's map is a Gaussian this wide, in the frame's [-1, 1] units (3.2 px of 64), or one cell
-# of the map it is drawn on where that is wider.
-KEYPOINT_SIGMA = 0.1
-# The keypoints' logits are the encoder's map times this. At PyTorch's initialisation they vary by
-# ~0.2 over a frame, so each softmax covers the whole frame and every point sits at its centre,
-# not moving with the arm (reacher-easy, 250 steps); at 10 a map is peaked from the start.
-KEYPOINT_GAIN = 10.0
-
-
-def cell_centres(n: int, like: torch.Tensor) -> torch.Tensor:
-    """The centres of n cells across [-1, 1] (n,), in `like`'s dtype and device."""
-    return (torch.arange(n, device=like.device, dtype=like.dtype) + 0.5) * (2.0 / n) - 1.0
-
-
-def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:
-    """The expected (x, y) in [-1, 1] of each of K maps' softmax over its pixels: (B, K, h, w) →
-    (B, 2K), x then y of each point."""
-    b, k, h, w = logits.shape
-    p = logits.float().flatten(2).softmax(-1).view(b, k, h, w)
-    x = (p.sum(2) * cell_centres(w, p)).sum(-1)
-    y = (p.sum(3) * cell_centres(h, p)).sum(-1)
-    return torch.stack([x, y], dim=-1).flatten(1).to(logits.dtype)
-
-
-def keypoint_maps(points: torch.Tensor, size: int) -> torch.Tensor:
-    """Points (B, 2K) in [-1, 1], x then y of each, as K Gaussian maps (B, K, size, size)."""
-    xy = points.view(points.shape[0], -1, 2)
-    c = cell_centres(size, points)
-    sigma = max(KEYPOINT_SIGMA, 2.0 / size)
-    dx = (c - xy[..., :1]).pow(2)  # (B, K, size)
-    dy = (c - xy[..., 1:]).pow(2)
-    return torch.exp(-(dy[..., :, None] + dx[..., None, :]) / (2 * sigma**2))
-
-
 class Encoder(nn.Module):
     """CNN_e: image (B, channels, S, S) → g (B, g_dim) in (-1, 1), plus per-resolution features for
-    skips. `channels` 6: a pair of frames stacked, for a posterior that reads them (ModelConfig).
-    `keypoints` K: g's first 2K values are the (x, y) of K points, each the expected place of a
-    softmax over a map of the features at a quarter of the frame's size (ModelConfig.keypoints)."""
+    skips. `channels` 6: a pair of frames stacked, for a posterior that reads them (ModelConfig)."""
 
-    def __init__(
-        self, image_size: int, widths: tuple[int, ...], g_dim: int, channels: int = 3, keypoints: int = 0
-    ) -> None:
+    def __init__(self, image_size: int, widths: tuple[int, ...], g_dim: int, channels: int = 3) -> None:
         super().__init__()
         base = base_size(image_size, widths)
         layers, c_in = [], channels
@@ -66,40 +28,28 @@ class Encoder(nn.Module):
             layers.append(nn.Sequential(*block))
             c_in = w
         self.stages = nn.ModuleList(layers)
-        rest = g_dim - 2 * keypoints
-        self.out = nn.Sequential(nn.Conv2d(c_in, rest, base, 1, 0, bias=False), nn.BatchNorm2d(rest), nn.Tanh())
-        self.points = nn.Conv2d(widths[1], keypoints, 1) if keypoints else None
+        self.out = nn.Sequential(nn.Conv2d(c_in, g_dim, base, 1, 0, bias=False), nn.BatchNorm2d(g_dim), nn.Tanh())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         feats = []
         for stage in self.stages:
             x = stage(x)
             feats.append(x)
-        g = self.out(x).flatten(1)
-        if self.points is not None:
-            g = torch.cat([spatial_softmax(KEYPOINT_GAIN * self.points(feats[1])), g], dim=1)
-        return g, feats
+        return self.out(x).flatten(1), feats
 
 
 class Decoder(nn.Module):
     """CNN_d: g (B, g_dim) → image (B, 3, S, S) in [0, 1]; optional skips from an encoded frame.
 
     `mask_bias` adds one mask logit per value as channels after the image (B, 3 + masks, S, S),
-    each starting at that value: the pixel mover composites with them. `keypoints` K: g's first 2K
-    values are points (Encoder), also read as K Gaussian maps beside the features at every size."""
+    each starting at that value: the pixel mover composites with them."""
 
     def __init__(
-        self,
-        image_size: int,
-        widths: tuple[int, ...],
-        g_dim: int,
-        skips: bool,
-        mask_bias: tuple[float, ...] = (),
-        keypoints: int = 0,
+        self, image_size: int, widths: tuple[int, ...], g_dim: int, skips: bool, mask_bias: tuple[float, ...] = ()
     ) -> None:
         super().__init__()
         base = base_size(image_size, widths)
-        self.skips, self.keypoints = skips, keypoints
+        self.skips = skips
         masks = len(mask_bias)
         rev = list(reversed(widths))
         self.inp = nn.Sequential(
@@ -109,7 +59,7 @@ class Decoder(nn.Module):
         )
         ups = []
         for i, w in enumerate(rev):
-            c_in = w * (2 if skips else 1) + keypoints
+            c_in = w * (2 if skips else 1)
             if i + 1 < len(rev):
                 ups.append(
                     nn.Sequential(
@@ -126,12 +76,9 @@ class Decoder(nn.Module):
 
     def forward(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None = None) -> torch.Tensor:
         x = self.inp(g[:, :, None, None])
-        points = g[:, : 2 * self.keypoints]
         for i, up in enumerate(self.ups):
             if self.skips:
                 x = torch.cat([x, skip_feats[-1 - i]], dim=1)
-            if self.keypoints:
-                x = torch.cat([x, keypoint_maps(points, x.shape[-1]).to(x.dtype)], dim=1)
             x = up(x)
         if x.shape[1] == 3:
             return x.sigmoid()
