@@ -24,8 +24,7 @@ from clasp_cli.eval.latent import linear_r2
 from clasp_cli.eval.pusht_tables import STRIP_CLIPS, clip_strip
 from clasp_cli.media import write_image
 from clasp_cli.model.checkpoint import load_model
-from clasp_cli.model.inference import transplant
-from clasp_cli.model.tensors import to_tensor
+from clasp_cli.model.inference import sequence_latents, transplant
 
 COND, FUTURE = 5, 10
 
@@ -67,15 +66,13 @@ def main() -> None:
 def composed_from_the_last(model: torch.nn.Module, frames: np.ndarray) -> dict:
     """How much of a composed latent, and of the latent of a two-step pair, the second step's z
     alone says (linear R², two folds), on clips' first three frames (N, 3, S, S, 3)."""
-    x = to_tensor(frames)
-    z = model.posterior_means(x)  # (N, 2, z_dim): frames 0 → 1 and 1 → 2
-    nu = model.composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))[0]
-    pair = model.posterior_means(x[:, [0, 2]])[:, 0]  # frames 0 → 2 in one step
-    z2 = z[:, 1].double().numpy()
+    z = sequence_latents(model, frames).astype(np.float64)  # (N, 2, z_dim): frames 0 → 1 and 1 → 2
+    nu = model.composer(torch.from_numpy(z.reshape(len(z), -1)).float())[0].double().numpy()
+    pair = sequence_latents(model, frames[:, [0, 2]])[:, 0].astype(np.float64)  # frames 0 → 2 in one step
     return {
-        "r2_composed_from_z2": round(linear_r2(z2, nu.double().numpy()), 3),
-        "r2_composed_from_z1": round(linear_r2(z[:, 0].double().numpy(), nu.double().numpy()), 3),
-        "r2_two_step_pair_from_z2": round(linear_r2(z2, pair.double().numpy()), 3),
+        "r2_composed_from_z2": round(linear_r2(z[:, 1], nu), 3),
+        "r2_composed_from_z1": round(linear_r2(z[:, 0], nu), 3),
+        "r2_two_step_pair_from_z2": round(linear_r2(z[:, 1], pair), 3),
     }
 
 
