@@ -120,6 +120,7 @@ LIMITS: dict[str, Limit] = {
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
     "coarse_levels": Limit(0, 5),
+    "coarse_warmup": Limit(0, BIG),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -611,6 +612,14 @@ def train_cmd(
             "a thin part drawn a few pixels off is pulled to its place (default: 0, the full size alone).",
         ),
     ] = None,
+    coarse_warmup: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="STEPS",
+            help="With --coarse-levels: the full size's weight rises from 0 over these first steps, so that a "
+            "thin part is first placed blurred (default: 0, weight 1 from the start).",
+        ),
+    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -657,7 +666,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, coarse_levels=coarse_levels,
+            z_dim=z_dim, coarse_levels=coarse_levels, coarse_warmup=coarse_warmup,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

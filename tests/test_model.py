@@ -649,5 +649,11 @@ def test_the_coarse_sizes_pull_a_thin_line_drawn_off_toward_its_place() -> None:
     frames = torch.rand(2, 4, 3, 64, 64)
     with_coarse, plain = model.reconstruction(frames[:, 1:] * 0.5, frames[:, 1:], frames[:, :-1])
     assert with_coarse > plain
+    model.fine_scale.fill_(0.0)  # the warm-up's start: the coarse sizes alone
+    coarse_only, _ = model.reconstruction(frames[:, 1:] * 0.5, frames[:, 1:], frames[:, :-1])
+    expected = coarse_reconstruction(frames[:, 1:] * 0.5, frames[:, 1:], 2)
+    assert coarse_only.item() == pytest.approx(expected.item(), rel=1e-5)
     with pytest.raises(ValueError, match="coarse_levels"):
         ModelConfig(coarse_levels=7).check()
+    with pytest.raises(ValueError, match="coarse_levels"):
+        ModelConfig(coarse_warmup=100).check()

@@ -109,6 +109,7 @@ class CLASP(WorldModel):
         # The share of β_z, and of z's sampling noise, this training step uses (cfg.beta_warmup sets
         # it); a tensor, so that a compiled step does not recompile as it changes.
         self.register_buffer("beta_scale", torch.ones(()), persistent=False)
+        self.register_buffer("fine_scale", torch.ones(()), persistent=False)  # cfg.coarse_warmup's, alike
 
     # --- pieces -------------------------------------------------------------------------------
 
@@ -169,7 +170,8 @@ class CLASP(WorldModel):
             w = motion_weights(target, source, self.cfg.motion_weight, colours)
         weighted = plain if w is None else reconstruction(x_hat, target, w)
         if self.cfg.coarse_levels:
-            weighted = weighted + coarse_reconstruction(x_hat, target, self.cfg.coarse_levels, w)
+            coarse = coarse_reconstruction(x_hat, target, self.cfg.coarse_levels, w)
+            weighted = self.fine_scale * weighted + coarse
         return weighted, plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -123,6 +123,9 @@ class ModelConfig:
     # so its place gets a gradient that the full-size error, which sees two disjoint lines, lacks.
     # 0: the full size alone.
     coarse_levels: int = 0
+    # With coarse_levels: over this many first steps the full-size term's weight rises from 0 to 1,
+    # so that the model first places a blurred part, as it does a thick one, then sharpens it. 0: 1.
+    coarse_warmup: int = 0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -190,6 +193,8 @@ class ModelConfig:
             raise ValueError(
                 f"coarse_levels: {self.image_size} px does not halve {self.coarse_levels} times (at most 5)"
             )
+        if self.coarse_warmup and not self.coarse_levels:
+            raise ValueError("coarse_warmup weighs the full size against the coarse ones: it needs coarse_levels")
         if self.output not in OUTPUTS:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
@@ -222,7 +227,13 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "coarse_levels"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {
+    "beta_warmup",
+    "comp_frames",
+    "colour_kinds",
+    "coarse_levels",
+    "coarse_warmup",
+}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
