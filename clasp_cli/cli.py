@@ -119,8 +119,6 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
-    "coarse_levels": Limit(0, 5),
-    "coarse_warmup": Limit(0, BIG),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -604,22 +602,6 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
-    coarse_levels: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="N",
-            help="The reconstruction also compares the frames averaged over 2×2 … 2^N×2^N blocks, so that "
-            "a thin part drawn a few pixels off is pulled to its place (default: 0, the full size alone).",
-        ),
-    ] = None,
-    coarse_warmup: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="STEPS",
-            help="With --coarse-levels: the full size's weight rises from 0 over these first steps, so that a "
-            "thin part is first placed blurred (default: 0, weight 1 from the start).",
-        ),
-    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -666,7 +648,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, coarse_levels=coarse_levels, coarse_warmup=coarse_warmup,
+            z_dim=z_dim,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

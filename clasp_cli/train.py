@@ -213,8 +213,6 @@ class _Step:
         n_cond = random.randint(1, cfg.n_cond) if cfg.random_cond else cfg.n_cond
         if cfg.beta_warmup:
             self.model.beta_scale.fill_(min(1.0, step / cfg.beta_warmup))
-        if cfg.coarse_warmup:
-            self.model.fine_scale.fill_(min(1.0, step / cfg.coarse_warmup))
         with autocast(self.cfg.precision, self.dev):
             loss, logs = self._loss(batch, u if cfg.labeled or cfg.semi_supervised else None, n_cond)
         logs = {k: float(v) for k, v in logs.items()}
