@@ -253,7 +253,7 @@ Task = Annotated[
     DMCTaskChoice,
     typer.Option(
         metavar="reacher-easy|finger-turn_easy",
-        help="dmc: the suite's task (servo: the packaged checkpoints are reacher-easy's).",
+        help="dmc: the suite's task (servo: the packaged checkpoints of that task plan in it).",
     ),
 ]
 Checkpoints = Annotated[

@@ -1,12 +1,12 @@
 """Package the checkpoints of a world clasp did not draw (PushT, DeepMind Control's reacher) and
 measure their tables.
 
-python scripts/package_world.py --world pusht|dmc --data DATA --clasp RUN --baseline RUN --supervised RUN \
+python scripts/package_world.py --world pusht|dmc|dmc-finger --data DATA --clasp RUN --baseline RUN --supervised RUN \
     [--semi RUN --command-train-semi "clasp train ... --labeled-in-training N"] \
     --maps MAPS_DIR --command-data "clasp gen-data --dataset WORLD ..." --command-train "clasp train ..."
 
 - copies each run's last checkpoint into checkpoints/PREFIX-{clasp,baseline,supervised} (no
-  optimizer; PREFIX pusht or dmc-reacher), and a semi-supervised clasp run, where one is given,
+  optimizer; PREFIX pusht, dmc-reacher or dmc-finger), and a semi-supervised clasp run, where one is given,
   into checkpoints/PREFIX-semi; a kind given its packaged checkpoint instead of a run folder keeps
   it, with its step and no training record (a run folder lost with its machine);
 - fits the 100-episode maps (500 clips) of the latent checkpoints into them, and 10-
@@ -27,15 +27,20 @@ from package_prediction import CKPTS, ROOT, clasp, copy_run, fit_into
 CLIPS_PER_EPISODE = 5  # 100-frame episodes in 20-frame clips
 FIGURES = ROOT / "docs" / "figures"
 # Per world: the checkpoints' prefix, the label-efficiency rows (episodes: 10, 100, all of the
-# training split), the models servo is measured for, and its control steps (None: the default).
+# training split), the models servo is measured for, its control steps (None: the default), and
+# the --dataset (and DeepMind Control's --task) the commands take.
+DMC = {"labels": (10, 100, 500), "servo": ("baseline", "clasp", "supervised"), "steps": 10, "dataset": "dmc"}
 WORLDS = {
-    "pusht": {"prefix": "pusht", "labels": (10, 100, 900), "servo": ("clasp", "supervised"), "steps": None},
-    "dmc": {
-        "prefix": "dmc-reacher",
-        "labels": (10, 100, 500),
-        "servo": ("baseline", "clasp", "supervised"),
-        "steps": 10,
+    "pusht": {
+        "prefix": "pusht",
+        "labels": (10, 100, 900),
+        "servo": ("clasp", "supervised"),
+        "steps": None,
+        "dataset": "pusht",
+        "task": (),
     },
+    "dmc": {**DMC, "prefix": "dmc-reacher", "task": ()},
+    "dmc-finger": {**DMC, "prefix": "dmc-finger", "task": ("--task", "finger-turn_easy")},
 }
 
 
@@ -93,7 +98,8 @@ def main() -> None:
     steps = ["--control-steps", str(world["steps"])] if world["steps"] else []
     figure = {what: str(FIGURES / f"{args.world}-{what}.png") for what in ("prediction", "pca", "transplant")}
     FIGURES.mkdir(parents=True, exist_ok=True)
-    on = ("--dataset", args.world, "--data", data)
+    dataset, task = world["dataset"], world["task"]
+    on = ("--dataset", dataset, "--data", data)
     results = {
         "prediction": clasp("predict", *on, *ckpts, "--strip", figure["prediction"], "--force"),
         "label_efficiency": clasp("predict", *on, *[a for n in labels for a in ("--checkpoint", mapped[n])]),
@@ -110,19 +116,19 @@ def main() -> None:
             figure["transplant"],
             "--force",
         ),  # fmt: skip
-        "servo": clasp("servo", "--dataset", args.world, "--episodes", str(args.episodes), *steps, *servo_ckpts),
+        "servo": clasp("servo", "--dataset", dataset, *task, "--episodes", str(args.episodes), *steps, *servo_ckpts),
     }
     n_all = labels[2] * CLIPS_PER_EPISODE
     commands = {
         "data": args.command_data,
         "train": args.command_train + " --model KIND",
         "fit_map": f"clasp fit-map --checkpoint checkpoints/{prefix}-KIND --data DATA --labeled {100 * CLIPS_PER_EPISODE}",
-        "prediction": f"clasp predict --dataset {args.world} --data DATA --strip prediction.png",
-        "label_efficiency": f"clasp predict --dataset {args.world} --data DATA --checkpoint MAP_{labels[0]} --checkpoint "
+        "prediction": f"clasp predict --dataset {dataset} --data DATA --strip prediction.png",
+        "label_efficiency": f"clasp predict --dataset {dataset} --data DATA --checkpoint MAP_{labels[0]} --checkpoint "
         f"{prefix}-clasp --checkpoint MAP_{labels[2]} (maps: clasp fit-map --labeled "
         f"{labels[0] * CLIPS_PER_EPISODE} / {n_all} --out MAP_N)",
-        "transplant": f"clasp transplant --dataset {args.world} --data DATA --sequences 300 --plot pca.png --strip strip.png",
-        "servo": f"clasp servo --dataset {args.world} --episodes {args.episodes} {' '.join(steps)}".strip(),
+        "transplant": f"clasp transplant --dataset {dataset} --data DATA --sequences 300 --plot pca.png --strip strip.png",
+        "servo": " ".join(["clasp servo --dataset", dataset, *task, "--episodes", str(args.episodes), *steps]),
     }
     for kind in kinds:
         name = f"{prefix}-{kind}"

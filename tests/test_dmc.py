@@ -12,13 +12,13 @@ from conftest import run_cli as run
 
 pytest.importorskip("dm_control", reason="DeepMind Control needs the .[dmc] extra (installed by .ci/run)")
 
+from clasp_cli.errors import ClaspError  # noqa: E402
+from clasp_cli.model.store import dmc_checkpoints  # noqa: E402
 from clasp_cli.perceive.dmc import read_fingertip, read_joints, to_px  # noqa: E402
 from clasp_cli.sim.dmc import DMCWorld, fingertip  # noqa: E402
 
 
 def _world(size: int = 64, repeat: int = 5) -> DMCWorld:
-    from clasp_cli.errors import ClaspError
-
     try:
         return DMCWorld("reacher-easy", size, repeat)
     except ClaspError as e:  # a machine with no headless GL at all: nothing here can render
@@ -156,8 +156,8 @@ def test_options_of_other_worlds_are_refused_and_a_missing_backend_is_one_line(t
     assert res.exit_code == 2 and "--action-repeat does not apply to gen-data --dataset reacher" in res.output
     res = run("servo", "--goal", tmp_path / "g.png", "--task", "reacher-easy")
     assert res.exit_code == 2 and "--task is DeepMind Control's" in res.output
-    res = run("servo", "--dataset", "dmc", "--episodes", 1, "--task", "finger-turn_easy")
-    assert res.exit_code == 2 and "no packaged checkpoint learned finger-turn_easy" in res.output
+    with pytest.raises(ClaspError, match="no packaged checkpoint learned cartpole-swingup"):
+        dmc_checkpoints(None, "cartpole-swingup", ("clasp",))  # a task none of them learned
     monkeypatch.setenv("MUJOCO_GL", "nonexistent")
     res = run("gen-data", "--dataset", "dmc", "--out", tmp_path / "d", "--train", 1, "--test", 1)
     assert res.exit_code == 2 and "MuJoCo cannot render headless here (MUJOCO_GL=nonexistent)" in res.output
@@ -230,8 +230,10 @@ def test_the_fingers_tables_and_servo_read_the_finger(tmp_path: Path) -> None:
     assert set(doc["rows"][0]["joint_error_deg"]) == {"proximal", "distal"} and "finger_lost" in doc["rows"][0]
     assert doc["rows"][1]["median"] < 1.5  # the ruler on the true frames
     assert "| proximal (deg) | distal (deg) | finger lost |" in doc["markdown"]
-    res = run("predict", "--dataset", "dmc", "--data", data, "--sequences", 2)  # the packaged ones are the reacher's
-    assert res.exit_code == 2 and "no packaged checkpoint learned finger-turn_easy" in res.output
+    res = run("predict", "--dataset", "dmc", "--data", data, "--sequences", 2)  # the packaged finger models
+    assert res.exit_code == 0, res.output
+    rows = [r["row"] for r in json.loads(res.stdout)["rows"]][2:]
+    assert rows == ["dmc-finger-baseline", "dmc-finger-clasp", "dmc-finger-supervised"]
     res = run("transplant", "--dataset", "dmc", "--data", data, "--checkpoint", runs["clasp"] / "last",
               "--sequences", 3)  # fmt: skip
     assert res.exit_code == 0, res.output

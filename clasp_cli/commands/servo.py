@@ -236,7 +236,7 @@ def servo_dmc_files(
     body's), with the driven joints put where the start image shows them, at rest, when one is
     given; write the executed video (and the plan figure)."""
     ruler = task_ruler(task)
-    spec = checkpoint or dmc_checkpoints(None, task, ("dmc-reacher-clasp",))[0]
+    spec = checkpoint or dmc_checkpoints(None, task, ("clasp",))[0]
     model, maps, path, doc = load_predictor(spec, device)
     size = model.cfg.image_size
     notes = list(doc["notes"])

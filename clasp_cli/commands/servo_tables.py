@@ -175,7 +175,7 @@ def evaluate_servo_pusht(episodes: int, checkpoints: list[str] | None, cfg: CEMC
     }
 
 
-DMC_SERVO_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-supervised")
+DMC_SERVO_KINDS = ("baseline", "clasp", "supervised")  # the packaged models of the task, by default
 
 
 @threads(1)  # one plan at a time, each small: one thread (clasp_cli.device.threads)
@@ -184,10 +184,10 @@ def evaluate_servo_dmc(
 ) -> dict:
     """Servoing in a DeepMind Control task over the same episodes for every row: the env's start
     for a seed (the body at rest), the goal the frame that T random torques take it to (an episode as
-    gen-data makes them), and the final distance of the true fingertip to the goal's (px). The
-    packaged checkpoints are the reacher's: another task's are given."""
+    gen-data makes them), and the final distance of the true fingertip to the goal's (px). By
+    default, the packaged checkpoints of the task."""
     ruler = task_ruler(task)
-    loaded = [load_predictor(spec, device) for spec in dmc_checkpoints(checkpoints, task, DMC_SERVO_DEFAULTS)]
+    loaded = [load_predictor(spec, device) for spec in dmc_checkpoints(checkpoints, task, DMC_SERVO_KINDS)]
     for *_, doc in loaded:
         torque_range(doc)  # DeepMind Control checkpoints only, before any episode is run
     sizes = {m.cfg.image_size for m, *_ in loaded}

@@ -33,8 +33,8 @@ from clasp_cli.perceive.dmc_rulers import TaskRuler, task_ruler
 from clasp_cli.progress import progress_iter
 from clasp_cli.sim.dmc import TASKS, DMCWorld
 
-PREDICT_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp", "dmc-reacher-supervised")
-TRANSPLANT_DEFAULTS = ("dmc-reacher-baseline", "dmc-reacher-clasp")
+PREDICT_KINDS = ("baseline", "clasp", "supervised")  # the packaged models of the data's task, by default
+TRANSPLANT_KINDS = ("baseline", "clasp")
 AT_REST = 1e-6  # rad/s: a clip whose first frame's joints move slower than this starts at rest
 
 
@@ -181,8 +181,8 @@ def evaluate_predict_dmc(
     strip: Path | None = None,
 ) -> dict:
     """Table 1 in a DeepMind Control task: Start State, the ruler on the true frames, then one row
-    per checkpoint (default: the packaged dmc-reacher baseline, CLASP and supervised models)."""
-    specs = dmc_checkpoints(checkpoints, dataset_task(data), PREDICT_DEFAULTS)
+    per checkpoint (default: the packaged baseline, CLASP and supervised models of the data's task)."""
+    specs = dmc_checkpoints(checkpoints, dataset_task(data), PREDICT_KINDS)
     loaded = [load_predictor(spec, device, "video") for spec in specs]
     size = loaded[0][0].cfg.image_size
     for model, _, path, _ in loaded:
@@ -297,7 +297,7 @@ def evaluate_transplant_dmc(
     """A donor clip's z onto a body at rest: the fingertip against where the simulator takes that
     body with the donor's torques; and what z carries on the test clips' transitions."""
     loaded = [
-        load(spec, device, "latent") for spec in dmc_checkpoints(checkpoints, dataset_task(data), TRANSPLANT_DEFAULTS)
+        load(spec, device, "latent") for spec in dmc_checkpoints(checkpoints, dataset_task(data), TRANSPLANT_KINDS)
     ]
     size = loaded[0][0].cfg.image_size
     for model, path in loaded:

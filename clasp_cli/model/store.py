@@ -66,21 +66,21 @@ def packaged(names: tuple[str, ...]) -> list[Path]:
     return found
 
 
-# The DeepMind Control task whose checkpoints ship (dmc-reacher-*): another task's are the user's own.
-PACKAGED_DMC_TASK = "reacher-easy"
+# The DeepMind Control tasks whose checkpoints ship, and their names' prefix (PREFIX-clasp, …).
+PACKAGED_DMC = {"reacher-easy": "dmc-reacher", "finger-turn_easy": "dmc-finger"}
 
 
-def dmc_checkpoints(given: list[str] | None, task: str, names: tuple[str, ...]) -> list[str | Path]:
-    """The checkpoints given, or else those of the named packaged DeepMind Control ones that are
-    installed; for another task than the one they learned, a one-line refusal instead."""
+def dmc_checkpoints(given: list[str] | None, task: str, kinds: tuple[str, ...]) -> list[str | Path]:
+    """The checkpoints given, or else those of the packaged models of `kinds` (clasp, baseline,
+    supervised) that learned `task` and are installed; a one-line refusal for a task none learned."""
     if given:
         return list(given)
-    if task != PACKAGED_DMC_TASK:
+    if task not in PACKAGED_DMC:
         raise ClaspError(
             f"no packaged checkpoint learned {task}: give --checkpoint RUN/last, a model trained on "
             f"`clasp gen-data --dataset dmc --task {task}`"
         )
-    return list(packaged(names))
+    return list(packaged(tuple(f"{PACKAGED_DMC[task]}-{kind}" for kind in kinds)))
 
 
 def checkpoint_name(path: Path) -> str:
