@@ -1,5 +1,5 @@
-"""Package the checkpoints of a world clasp did not draw (PushT, DeepMind Control's reacher) and
-measure their tables.
+"""Package the checkpoints of a world clasp did not draw (PushT, DeepMind Control's reacher-easy
+and finger-turn_easy) and measure their tables.
 
 python scripts/package_world.py --world pusht|dmc|dmc-finger --data DATA --clasp RUN --baseline RUN --supervised RUN \
     [--semi RUN --command-train-semi "clasp train ... --labeled-in-training N"] \
