@@ -24,6 +24,7 @@ from clasp_cli.model.networks import (
     Encoder,
     GaussianMLP,
     LSTMStack,
+    PixelFlow,
     PixelMover,
     kl_std_normal,
     mlp,
@@ -59,7 +60,9 @@ class CLASP(WorldModel):
         # Moved frames: the decoder reads the previous frame's features (skips) to place its masks.
         self.moves = cfg.output != "draw"
         self.mover = (
-            PixelMover(
+            PixelFlow(cfg.image_size, rounded=cfg.round_masks, cell=cfg.flow_cell)
+            if cfg.output == "flow"
+            else PixelMover(
                 cfg.g_dim,
                 cfg.move_kernels,
                 cfg.kernel_size,

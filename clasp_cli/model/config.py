@@ -14,7 +14,7 @@ from clasp_cli.device import PRECISIONS
 
 Kind = Literal["clasp", "baseline", "supervised", "agrawal"]
 MODEL_KINDS: tuple[str, ...] = get_args(Kind)
-OUTPUTS = ("draw", "move", "carry")
+OUTPUTS = ("draw", "move", "carry", "flow")
 
 
 @dataclass
@@ -74,7 +74,8 @@ class ModelConfig:
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
     # masks that the decoder places from that frame's features (CDNA), so that a small agent moves
     # as a whole instead of being redrawn from a global state (docs/pusht.md). carry: the kernels
-    # carry what masks pick up where it is in the previous frame, over that frame (model/networks.py).
+    # carry what masks pick up where it is in the previous frame, over that frame. flow: each pixel
+    # of the previous frame moved by its own (dx, dy), which the decoder gives (model/networks.py).
     output: str = "draw"
     move_kernels: int = 2
     kernel_size: int = 17
@@ -83,6 +84,8 @@ class ModelConfig:
     # al.'s STP) instead of a whole-pixel shift, so that a link turning about its joint is carried
     # in one piece; sampled bilinearly in training, at the nearest pixel when the masks are rounded.
     rigid_carry: bool = False
+    # Flowed frames: the flow is one (dx, dy) a cell of this many px, interpolated between cells.
+    flow_cell: int = 1
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
