@@ -119,6 +119,7 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
+    "coarse_levels": Limit(0, 5),
     "move_kernels": Limit(1, 64),
     "flow_cell": Limit(1, 64),
     "z_dim": Limit(1, 256),
@@ -611,6 +612,14 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
+    coarse_levels: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="N",
+            help="The reconstruction also compares the frames averaged over 2×2 … 2^N×2^N blocks, so that "
+            "a thin part drawn a few pixels off is pulled to its place (default: 0, the full size alone).",
+        ),
+    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -657,7 +666,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, flow_cell=flow_cell,
+            z_dim=z_dim, flow_cell=flow_cell, coarse_levels=coarse_levels,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

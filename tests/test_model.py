@@ -11,6 +11,7 @@ from clasp_cli.model.motion import (
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
+    coarse_reconstruction,
     colour_kinds,
     kind_moves,
     motion_weights,
@@ -655,3 +656,27 @@ def test_a_128_px_run_takes_a_fifth_narrower_width_and_makes_128_px_frames() -> 
     with torch.no_grad():
         out = m.generate(torch.rand(1, 2, 3, 128, 128), torch.randn(1, 3, 10))
     assert out.shape == (1, 3, 3, 128, 128)
+
+
+def _line(col: int) -> torch.Tensor:
+    """A frame (1, 1, 3, 32, 32) with a vertical 2-px white line at column `col`."""
+    x = torch.zeros(1, 1, 3, 32, 32)
+    x[..., 4:28, col : col + 2] = 1.0
+    return x
+
+
+def test_the_coarse_sizes_pull_a_thin_line_drawn_off_toward_its_place() -> None:
+    truth = _line(10)
+    full = [reconstruction(_line(c), truth).item() for c in (18, 14)]
+    coarse = [coarse_reconstruction(_line(c), truth, 3).item() for c in (18, 14, 10)]
+    assert full[0] == pytest.approx(full[1])  # two disjoint lines: no nearer at full size
+    assert coarse[0] > coarse[1] > coarse[2] == 0.0  # nearer, cheaper, once averaged
+    flat = torch.full_like(truth, 0.5)  # an error as smooth as the blocks costs the full size's at each
+    assert coarse_reconstruction(flat, truth * 0, 2).item() == pytest.approx(2 * reconstruction(flat, truth * 0).item())
+    cfg = ModelConfig(coarse_levels=2)
+    model = CLASP(cfg)
+    frames = torch.rand(2, 4, 3, 64, 64)
+    with_coarse, plain = model.reconstruction(frames[:, 1:] * 0.5, frames[:, 1:], frames[:, :-1])
+    assert with_coarse > plain
+    with pytest.raises(ValueError, match="coarse_levels"):
+        ModelConfig(coarse_levels=7).check()

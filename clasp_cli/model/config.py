@@ -121,6 +121,11 @@ class ModelConfig:
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
     motion_weight: float = 0.0
+    # The reconstruction also compares the frames averaged over 2×2, 4×4, … blocks, this many sizes,
+    # each weighed by its block's area: a thin link drawn a few pixels off overlaps the truth there,
+    # so its place gets a gradient that the full-size error, which sees two disjoint lines, lacks.
+    # 0: the full size alone.
+    coarse_levels: int = 0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -184,6 +189,10 @@ class ModelConfig:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"kind {self.kind!r} is not one of {', '.join(MODEL_KINDS)}")
         base_size(self.image_size, self.widths)
+        if self.image_size % 2**self.coarse_levels or self.coarse_levels > 5:
+            raise ValueError(
+                f"coarse_levels: {self.image_size} px does not halve {self.coarse_levels} times (at most 5)"
+            )
         if self.output not in OUTPUTS:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
@@ -216,7 +225,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "coarse_levels"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
