@@ -80,7 +80,7 @@ TrainDatasetChoice = Literal["reacher", "bair", "lerobot", "videos"]
 ModelChoice = Literal["clasp", "baseline", "supervised", "agrawal"]
 PresetChoice = Literal["cpu", "paper", "paper-bair"]
 ObjectiveChoice = Literal["clasp", "paper"]
-OutputChoice = Literal["draw", "move", "carry", "flow"]
+OutputChoice = Literal["draw", "move", "carry"]
 PrecisionChoice = Literal["auto", "fp32", "bf16"]
 SplitChoice = Literal["test", "train"]
 ReadingChoice = Literal["mean", "active", "sample"]
@@ -119,9 +119,7 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
-    "coarse_levels": Limit(0, 5),
     "move_kernels": Limit(1, 64),
-    "flow_cell": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
     "threads": Limit(0, 1024),
@@ -544,10 +542,10 @@ def train_cmd(
     output: Annotated[
         Optional[OutputChoice],
         typer.Option(
-            metavar="draw|move|carry|flow",
+            metavar="draw|move|carry",
             help="How frames are predicted: drawn from the model's state, or the previous frame's pixels "
-            "moved (composited by masks), carried (picked up where they are) or each moved by its own "
-            "flow (for agents small in the image; default: carry for video clasp did not draw).",
+            "moved (composited by masks) or carried (picked up where they are) (for agents small in the "
+            "image; default: carry for video clasp did not draw).",
         ),
     ] = None,
     z_dim: Annotated[
@@ -588,14 +586,6 @@ def train_cmd(
             "link turning about its joint moves whole, instead of by a whole-pixel shift (default: shifts).",
         ),
     ] = None,
-    flow_cell: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="PX",
-            help="Flowed frames: one flow a cell of PX×PX pixels, interpolated between cells (default: 1, "
-            "every pixel its own).",
-        ),
-    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -610,14 +600,6 @@ def train_cmd(
             metavar="λ",
             help="Weight 1+λ on the pixels that change between frames, normalised (0: every pixel the same; "
             "default: by data kind, see docs/model.md).",
-        ),
-    ] = None,
-    coarse_levels: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="N",
-            help="The reconstruction also compares the frames averaged over 2×2 … 2^N×2^N blocks, so that "
-            "a thin part drawn a few pixels off is pulled to its place (default: 0, the full size alone).",
         ),
     ] = None,
     posterior_frames: Annotated[
@@ -666,7 +648,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, flow_cell=flow_cell, coarse_levels=coarse_levels,
+            z_dim=z_dim,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

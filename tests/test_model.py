@@ -11,7 +11,6 @@ from clasp_cli.model.motion import (
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
-    coarse_reconstruction,
     colour_kinds,
     kind_moves,
     motion_weights,
@@ -19,7 +18,7 @@ from clasp_cli.model.motion import (
     shift_costs,
     shift_votes,
 )
-from clasp_cli.model.networks import GaussianMLP, PixelFlow, PixelMover, kl_std_normal
+from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -186,7 +185,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
 
 
 @pytest.mark.parametrize("kind", ["clasp", "supervised"])
-@pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-rigid", "flow"])
+@pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-rigid"])
 def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str) -> None:
     """The conditioning transitions are read once (Conditioning.state); every rollout from them
     must predict what unrolling the whole sequence would."""
@@ -282,35 +281,6 @@ def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move(
     assert float((soft - out).abs().max()) < 0.6  # trained bilinearly, to the same place
     with pytest.raises(ValueError, match="rigid_carry .* needs output carry"):
         ModelConfig(**TINY, rigid_carry=True).check()
-
-
-def test_a_flow_turns_a_link_about_its_hub_each_pixel_by_its_own_move_and_starts_as_no_move() -> None:
-    s = 32
-    flow = PixelFlow(image_size=s, rounded=True)
-    prev = torch.full((1, 3, s, s), 0.5)
-    prev[0, :, 16, 16:28] = 1.0  # a bright link from the hub at (16, 16) to the right
-    decoded = torch.zeros(1, 3 + len(flow.mask_bias), s, s)
-    decoded[:, 3:] += torch.tensor(flow.mask_bias)[:, None, None]
-    with torch.no_grad():
-        torch.testing.assert_close(flow.eval()(decoded, None, prev), prev, atol=0.02, rtol=0)
-        ys, xs = torch.meshgrid(torch.arange(s), torch.arange(s), indexing="ij")
-        # a quarter turn up: the output at q samples the frame at the hub + R(−90°)(q − hub)
-        dy, dx = ys - 16, xs - 16
-        decoded[0, 3] = (16 - dy) - xs  # sample x = 16 − dy
-        decoded[0, 4] = (16 + dx) - ys  # sample y = 16 + dx
-        out = flow.eval()(decoded, None, prev)[0, 0]
-        soft = flow.train()(decoded, None, prev)[0, 0]
-    bright = sorted(map(tuple, (out > 0.9).nonzero().tolist()))
-    assert bright == [(y, 16) for y in range(5, 17)]  # all 12 pixels, standing up from the hub
-    assert float(out[16, 20:28].max()) == pytest.approx(0.5)  # where it was: the floor beside it
-    torch.testing.assert_close(soft, out)  # whole-pixel flows: bilinear and nearest agree
-    with torch.no_grad():  # a turn's field is linear: one flow a 4-px cell, interpolated, is the same
-        celled = PixelFlow(image_size=s, rounded=True, cell=4).eval()(decoded, None, prev)[0, 0]
-    torch.testing.assert_close(celled[2:-2, 2:-2], out[2:-2, 2:-2])
-    decoded[0, 3:5] += 0.5  # half a pixel: bilinear blends, nearest moves whole
-    with torch.no_grad():
-        assert float(flow.eval()(decoded, None, prev)[0, 0].max()) == pytest.approx(1.0)
-        assert float(flow.train()(decoded, None, prev)[0, 0].max()) < 0.9
 
 
 def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:
@@ -656,27 +626,3 @@ def test_a_128_px_run_takes_a_fifth_narrower_width_and_makes_128_px_frames() -> 
     with torch.no_grad():
         out = m.generate(torch.rand(1, 2, 3, 128, 128), torch.randn(1, 3, 10))
     assert out.shape == (1, 3, 3, 128, 128)
-
-
-def _line(col: int) -> torch.Tensor:
-    """A frame (1, 1, 3, 32, 32) with a vertical 2-px white line at column `col`."""
-    x = torch.zeros(1, 1, 3, 32, 32)
-    x[..., 4:28, col : col + 2] = 1.0
-    return x
-
-
-def test_the_coarse_sizes_pull_a_thin_line_drawn_off_toward_its_place() -> None:
-    truth = _line(10)
-    full = [reconstruction(_line(c), truth).item() for c in (18, 14)]
-    coarse = [coarse_reconstruction(_line(c), truth, 3).item() for c in (18, 14, 10)]
-    assert full[0] == pytest.approx(full[1])  # two disjoint lines: no nearer at full size
-    assert coarse[0] > coarse[1] > coarse[2] == 0.0  # nearer, cheaper, once averaged
-    flat = torch.full_like(truth, 0.5)  # an error as smooth as the blocks costs the full size's at each
-    assert coarse_reconstruction(flat, truth * 0, 2).item() == pytest.approx(2 * reconstruction(flat, truth * 0).item())
-    cfg = ModelConfig(coarse_levels=2)
-    model = CLASP(cfg)
-    frames = torch.rand(2, 4, 3, 64, 64)
-    with_coarse, plain = model.reconstruction(frames[:, 1:] * 0.5, frames[:, 1:], frames[:, :-1])
-    assert with_coarse > plain
-    with pytest.raises(ValueError, match="coarse_levels"):
-        ModelConfig(coarse_levels=7).check()

@@ -17,22 +17,13 @@ from torch import nn
 from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
-from clasp_cli.model.motion import (
-    changed_pixels,
-    coarse_reconstruction,
-    kind_moves,
-    motion_weights,
-    reconstruction,
-    shift_costs,
-    shift_votes,
-)
+from clasp_cli.model.motion import changed_pixels, kind_moves, motion_weights, reconstruction, shift_costs, shift_votes
 from clasp_cli.model.networks import (
     ActionTransform,
     Decoder,
     Encoder,
     GaussianMLP,
     LSTMStack,
-    PixelFlow,
     PixelMover,
     kl_std_normal,
     mlp,
@@ -68,9 +59,7 @@ class CLASP(WorldModel):
         # Moved frames: the decoder reads the previous frame's features (skips) to place its masks.
         self.moves = cfg.output != "draw"
         self.mover = (
-            PixelFlow(cfg.image_size, rounded=cfg.round_masks, cell=cfg.flow_cell)
-            if cfg.output == "flow"
-            else PixelMover(
+            PixelMover(
                 cfg.g_dim,
                 cfg.move_kernels,
                 cfg.kernel_size,
@@ -162,18 +151,13 @@ class CLASP(WorldModel):
         return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
-        """The weighted reconstruction term (the motion weights, and the coarse sizes' terms) and the
-        plain one (`reconstruction`), for target frames (B, N, 3, S, S) predicted from `source`
-        (their previous true frames, same shape)."""
+        """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
+        (B, N, 3, S, S) predicted from `source` (their previous true frames, same shape)."""
         plain = reconstruction(x_hat, target)
-        w = None
-        if self.cfg.motion_weight:
-            colours = self.kind_colours if self.cfg.kind_weights else None
-            w = motion_weights(target, source, self.cfg.motion_weight, colours)
-        weighted = plain if w is None else reconstruction(x_hat, target, w)
-        if self.cfg.coarse_levels:
-            weighted = weighted + coarse_reconstruction(x_hat, target, self.cfg.coarse_levels, w)
-        return weighted, plain
+        if not self.cfg.motion_weight:
+            return plain, plain
+        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
+        return reconstruction(x_hat, target, w), plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings

@@ -14,7 +14,7 @@ from clasp_cli.device import PRECISIONS
 
 Kind = Literal["clasp", "baseline", "supervised", "agrawal"]
 MODEL_KINDS: tuple[str, ...] = get_args(Kind)
-OUTPUTS = ("draw", "move", "carry", "flow")
+OUTPUTS = ("draw", "move", "carry")
 
 
 @dataclass
@@ -74,8 +74,7 @@ class ModelConfig:
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
     # masks that the decoder places from that frame's features (CDNA), so that a small agent moves
     # as a whole instead of being redrawn from a global state (docs/pusht.md). carry: the kernels
-    # carry what masks pick up where it is in the previous frame, over that frame. flow: each pixel
-    # of the previous frame moved by its own (dx, dy), which the decoder gives (model/networks.py).
+    # carry what masks pick up where it is in the previous frame, over that frame (model/networks.py).
     output: str = "draw"
     move_kernels: int = 2
     kernel_size: int = 17
@@ -84,8 +83,6 @@ class ModelConfig:
     # al.'s STP) instead of a whole-pixel shift, so that a link turning about its joint is carried
     # in one piece; sampled bilinearly in training, at the nearest pixel when the masks are rounded.
     rigid_carry: bool = False
-    # Flowed frames: the flow is one (dx, dy) a cell of this many px, interpolated between cells.
-    flow_cell: int = 1
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
@@ -121,11 +118,6 @@ class ModelConfig:
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
     motion_weight: float = 0.0
-    # The reconstruction also compares the frames averaged over 2×2, 4×4, … blocks, this many sizes,
-    # each weighed by its block's area: a thin link drawn a few pixels off overlaps the truth there,
-    # so its place gets a gradient that the full-size error, which sees two disjoint lines, lacks.
-    # 0: the full size alone.
-    coarse_levels: int = 0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -189,10 +181,6 @@ class ModelConfig:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"kind {self.kind!r} is not one of {', '.join(MODEL_KINDS)}")
         base_size(self.image_size, self.widths)
-        if self.image_size % 2**self.coarse_levels or self.coarse_levels > 5:
-            raise ValueError(
-                f"coarse_levels: {self.image_size} px does not halve {self.coarse_levels} times (at most 5)"
-            )
         if self.output not in OUTPUTS:
             raise ValueError(f"output {self.output!r} is not one of {', '.join(OUTPUTS)}")
         if self.kernel_size % 2 == 0:
@@ -225,7 +213,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "coarse_levels"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:

@@ -17,25 +17,6 @@ def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Ten
     return 0.5 * err.flatten(2).sum(-1).mean()
 
 
-def coarse_reconstruction(
-    x_hat: torch.Tensor, target: torch.Tensor, levels: int, weights: torch.Tensor | None = None
-) -> torch.Tensor:
-    """`reconstruction` of frames (B, N, 3, S, S) averaged over 2^k × 2^k blocks, summed over k = 1 …
-    `levels`, each weighed by its block's area 4^k (so that an error as smooth as the blocks costs
-    what it costs at full size): a thin part drawn a few pixels off overlaps the truth once
-    averaged, and its place gets a gradient. `weights` (B, N, 1, S, S) are averaged the same way."""
-    b, n = target.shape[:2]
-    diff = (x_hat - target).flatten(0, 1)
-    w = None if weights is None else weights.flatten(0, 1)
-    total = diff.new_zeros(())
-    for k in range(1, levels + 1):
-        diff = torch.nn.functional.avg_pool2d(diff, 2)
-        w = None if w is None else torch.nn.functional.avg_pool2d(w, 2)
-        err = diff.pow(2) if w is None else diff.pow(2) * w
-        total = total + 4**k * 0.5 * err.reshape(b, n, -1).sum(-1).mean()
-    return total
-
-
 # A pixel changes where some channel moves by more than this (on [0, 1]): above the noise of video
 # codecs, below the contrast of any agent against its floor.
 CHANGE = 0.05

@@ -1,5 +1,5 @@
-"""Building blocks: the DCGAN encoder and decoder (SVG's), the pixel mover (CDNA's), the pixel flow,
-Gaussian MLPs, the LSTM stack."""
+"""Building blocks: the DCGAN encoder and decoder (SVG's), the pixel mover (CDNA's), Gaussian MLPs,
+the LSTM stack."""
 
 from __future__ import annotations
 
@@ -221,43 +221,6 @@ class PixelMover(nn.Module):
         if self.rounded and not self.training:
             return (mask > 0.5).to(mask.dtype)
         return mask
-
-
-class PixelFlow(nn.Module):
-    """Draw by moving each pixel on its own: the decoder gives, beside its image (unused), a flow
-    (dx, dy) in px per pixel, and the frame samples the previous one at q + flow(q) (bilinearly; at
-    the nearest pixel when `rounded` and predicting). Nothing is drawn: with a mask that drew over
-    the moved frame, the supervised reacher-easy model drew a haze where the arm was, as every
-    drawing decoder did, and left the flow unused (docs/dmc.md).
-
-    A kernel moves all it carries by one shift or one rigid motion; a flow moves every pixel by its
-    own, so that a thin link turning about its hub, each of whose pixels moves by a different
-    amount, is carried whole without a mask that must say which kernel each pixel belongs to. On a
-    plain floor any nearby sample is floor, so the flow need be right only on what moves."""
-
-    def __init__(self, image_size: int, rounded: bool = False, cell: int = 1) -> None:
-        super().__init__()
-        self.rounded, self.cell = rounded, cell
-        identity = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])[None]
-        grid = F.affine_grid(identity, [1, 1, image_size, image_size], align_corners=False)
-        self.register_buffer("grid", grid, persistent=False)  # (1, S, S, 2): each pixel's own place
-
-    @property
-    def mask_bias(self) -> tuple[float, ...]:
-        """The decoder's channels after its image and where each starts: the flow's two, none at
-        first (the previous frame as it was)."""
-        return (0.0, 0.0)
-
-    def forward(self, decoded: torch.Tensor, g: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-        """The frame (B, 3, S, S): `decoded` (B, 5, S, S) the decoder's image and flow, g the step's
-        state (unused: the flow is the decoder's), prev (B, 3, S, S) the frame before."""
-        s = prev.shape[-1]
-        flow = decoded[:, 3:5]
-        if self.cell > 1:  # one flow a cell, interpolated: a turn's field is linear, and exact so
-            flow = F.interpolate(F.avg_pool2d(flow, self.cell), size=(s, s), mode="bilinear", align_corners=False)
-        flow = flow.permute(0, 2, 3, 1) * (2.0 / s)  # px to the grid's [-1, 1]
-        mode = "nearest" if self.rounded and not self.training else "bilinear"
-        return F.grid_sample(prev, self.grid + flow, mode=mode, padding_mode="border", align_corners=False)
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
