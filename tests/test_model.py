@@ -84,17 +84,26 @@ def test_the_loss_is_its_named_terms() -> None:
 
 
 def test_teacher_posterior_keeps_rollout_gradients_out_of_the_posterior() -> None:
-    x = frames(2)
+    x = frames(2, 6)
     grads = {}
     for flag in (False, True):
         torch.manual_seed(0)
-        m = CLASP(ModelConfig(**TINY, kind="baseline", teacher_posterior=flag))
-        loss, _ = m.loss(x, n_cond=1)  # one conditioning frame: every step is a rollout step
+        # β_z 0: what reaches q(z) is the reconstruction's pull alone
+        m = CLASP(ModelConfig(**TINY, kind="baseline", teacher_posterior=flag, beta_z=0.0))
+        infer, seen = m.infer, {}
+
+        def kept(frames: torch.Tensor, g: torch.Tensor, infer=infer, seen=seen) -> tuple:
+            mu, logvar = infer(frames, g)
+            mu.retain_grad()
+            seen["mu"] = mu
+            return mu, logvar
+
+        m.infer = kept
+        loss, _ = m.loss(x, n_cond=2)  # z_1, z_2 drive teacher-forced steps, z_3.. the rollout's
         loss.backward()
-        grads[flag] = m.posterior.net[0].weight.grad.abs().sum().item()
-    assert grads[False] > 0
-    # only the KL term reaches q(z) now, which is far smaller than the reconstruction's pull
-    assert grads[True] < grads[False]
+        grads[flag] = seen["mu"].grad.abs().sum(dim=(0, 2))  # each step's z
+    assert (grads[False] > 0).all()
+    assert (grads[True][:2] > 0).all() and (grads[True][2:] == 0).all()
 
 
 def test_baseline_is_the_same_class_without_the_composer() -> None:
@@ -338,6 +347,20 @@ def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
     loss, _ = m.train().loss(x, n_cond=2)
     loss.backward()
     assert m.pair_encoder.stages[0][0].weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("history", [False, True])
+def test_a_posterior_with_history_also_reads_the_pair_before_its_own(history: bool) -> None:
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, posterior_history=history)).eval()
+    x = frames(2, 5)
+    moved = x.clone()
+    moved[:, 1] = 1.0 - moved[:, 1]  # frame 1 changes: the pairs (0, 1) and (1, 2) read it
+    with torch.no_grad():
+        before, after = (m.infer(f, m.encode(f)[0])[0] for f in (x, moved))
+    changed = [not torch.allclose(before[:, t], after[:, t]) for t in range(4)]
+    # with history z_3, of the pair (2, 3), also reads the pair (1, 2); z_4 reads nothing of frame 1
+    assert changed == [True, True, history, False]
 
 
 def test_the_warm_up_scales_the_kl_of_z_and_its_noise() -> None:
