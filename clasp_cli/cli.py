@@ -611,14 +611,6 @@ def train_cmd(
             "costs, and encodings means the shift costs alone.",
         ),
     ] = None,
-    posterior_history: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--posterior-history/--posterior-pair",
-            help="q(z_t) also reads the pair of frames before its own: the motion a step starts with, for "
-            "bodies that keep their momentum (default: its own pair alone).",
-        ),
-    ] = None,
     size: Annotated[
         Optional[int], typer.Option(metavar="PX", help="The model's frame size: 64 (default), 96 or 128.")
     ] = None,
@@ -684,7 +676,6 @@ def train_cmd(
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
-               "posterior_history": posterior_history,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,

@@ -1,10 +1,6 @@
 import numpy as np
-import pytest
-import torch
 
-from clasp_cli.eval.latent import knn_r2, linear_r2, posterior_means, probe_report
-from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.config import ModelConfig
+from clasp_cli.eval.latent import knn_r2, linear_r2, probe_report
 
 
 def synthetic(n: int = 1000):
@@ -57,15 +53,3 @@ def test_a_two_dimensional_move_code_is_told_from_a_position_code() -> None:
     assert rep["knn_r2_u"] > 0.9 and rep["knn_r2_z_from_u"] > 0.9 and rep["knn_r2_pose"] < 0.1
     rep, _ = probe_report(np.concatenate([pos, move], 1), move, pos)
     assert rep["knn_r2_z_from_u"] < 0.5 and rep["knn_r2_pose"] > 0.5
-
-
-@pytest.mark.parametrize("history", [False, True])
-def test_the_probes_read_each_transition_with_the_frames_its_posterior_reads(history: bool) -> None:
-    torch.manual_seed(0)
-    tiny = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,))
-    model = CLASP(ModelConfig(**tiny, posterior_history=history)).eval()
-    triples = np.random.default_rng(0).integers(0, 256, (3, 3, 64, 64, 3), dtype=np.uint8)
-    with_before, pair_alone = posterior_means(model, triples), posterior_means(model, triples[:, 1:])
-    assert with_before.shape == (3, 10)
-    # the frame before the pair counts where the posterior reads it, and only there
-    assert np.allclose(with_before, pair_alone, atol=1e-6) != history

@@ -349,20 +349,6 @@ def test_a_posterior_that_reads_the_frames_sees_each_pair_and_trains() -> None:
     assert m.pair_encoder.stages[0][0].weight.grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("history", [False, True])
-def test_a_posterior_with_history_also_reads_the_pair_before_its_own(history: bool) -> None:
-    torch.manual_seed(0)
-    m = CLASP(ModelConfig(**TINY, posterior_history=history)).eval()
-    x = frames(2, 5)
-    moved = x.clone()
-    moved[:, 1] = 1.0 - moved[:, 1]  # frame 1 changes: the pairs (0, 1) and (1, 2) read it
-    with torch.no_grad():
-        before, after = (m.infer(f, m.encode(f)[0])[0] for f in (x, moved))
-    changed = [not torch.allclose(before[:, t], after[:, t]) for t in range(4)]
-    # with history z_3, of the pair (2, 3), also reads the pair (1, 2); z_4 reads nothing of frame 1
-    assert changed == [True, True, history, False]
-
-
 def test_the_warm_up_scales_the_kl_of_z_and_its_noise() -> None:
     m = CLASP(ModelConfig(**TINY, kind="baseline", beta_z=2.0, beta_warmup=10))
     x = frames(2, 4)

@@ -240,15 +240,14 @@ def transplant_pairs(clips: DMCClips, n: int, seed: int) -> list[tuple[int, int]
 
 
 def probe_sets(clips: DMCClips, n: int, seed: int) -> dict:
-    """n test transitions t−1 → t (t ≥ 2), each with the frame before it (for a posterior that also
-    reads the pair before its own): the torques, the joint change before them (momentum), the pose
-    before (cos, sin of each joint)."""
+    """n test transitions (frame pairs t−1 → t, t ≥ 2): the torques, the joint change before them
+    (momentum), the pose before (cos, sin of each joint)."""
     rng = np.random.default_rng(seed)
     seqs = rng.integers(0, len(clips.frames), n)
     ts = rng.integers(2, clips.frames.shape[1], n)
     q = clips.state[..., :2]
     return {
-        "frames": np.stack([clips.frames[s, t - 2 : t + 1] for s, t in zip(seqs, ts, strict=True)]),
+        "frames": np.stack([clips.frames[s, t - 1 : t + 1] for s, t in zip(seqs, ts, strict=True)]),
         "torques": clips.torques[seqs, ts - 1].astype(np.float64),
         "previous_motion": q[seqs, ts - 1] - q[seqs, ts - 2],
         "motion": q[seqs, ts] - q[seqs, ts - 1],
@@ -273,10 +272,8 @@ def momentum_probes(model: CLASP, mu: np.ndarray, probes: dict) -> dict:
     previous frame's motion and from both (a z that is the torque is explained by the first alone),
     of the torques from a sample of q(z), and of this frame's joint motion from z."""
     device = next(model.parameters()).device
-    # a posterior of pairs reads the pairs alone: the same noise drawn for them as ever
-    frames = probes["frames"] if model.cfg.posterior_history else probes["frames"][:, -2:]
     with torch.no_grad():
-        sampled = read_latents(model, to_tensor(frames, device), "sample")[:, -1].cpu().numpy()
+        sampled = read_latents(model, to_tensor(probes["frames"], device), "sample")[:, 0].cpu().numpy()
     u, prev = probes["torques"], probes["previous_motion"]
     return {
         "linear_r2_z_from_torques": round(z_r2(u, mu), 4),

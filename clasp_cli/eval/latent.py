@@ -36,10 +36,9 @@ def frame_pairs(split: DataSplit, n: int, seed: int = 0) -> tuple[np.ndarray, np
 
 @torch.no_grad()
 def posterior_means(model: CLASP, frames: np.ndarray, batch: int = 250) -> np.ndarray:
-    """Posterior means (n, z_dim) of the last transition of each of n short clips (n, k, S, S, 3):
-    a pair, or a pair with the frames before it, read by a posterior that reads them."""
+    """Posterior means of (n, 2, S, S, 3) pairs: (n, z_dim)."""
     device = next(model.parameters()).device
-    out = [model.posterior_means(to_tensor(frames[i : i + batch], device))[:, -1] for i in range(0, len(frames), batch)]
+    out = [model.posterior_means(to_tensor(frames[i : i + batch], device))[:, 0] for i in range(0, len(frames), batch)]
     return torch.cat(out).cpu().numpy().astype(np.float64)
 
 

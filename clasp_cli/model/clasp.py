@@ -87,7 +87,6 @@ class CLASP(WorldModel):
             motion = cfg.posterior_shifts or cfg.colour_kinds  # read in place of the encodings g
             reads = cfg.g_dim if cfg.posterior_frames else 0 if motion else 2 * cfg.g_dim
             reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.colour_kinds
-            reads = 2 * reads + 1 if cfg.posterior_history else reads
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -162,8 +161,7 @@ class CLASP(WorldModel):
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings
-        are g (B, T, g_dim), with `posterior_history` also given x_{t-2}: (mu, logvar), each
-        (B, T-1, z_dim)."""
+        are g (B, T, g_dim): (mu, logvar), each (B, T-1, z_dim)."""
         b, t = frames.shape[:2]
         feats = []
         if self.pair_encoder is not None:
@@ -183,12 +181,7 @@ class CLASP(WorldModel):
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         if self.cfg.colour_kinds:
             feats.append(kind_moves(frames, self.kind_colours).to(g.dtype))
-        x = torch.cat(feats, dim=-1)  # (B, T-1, D): what q(z) reads of each pair
-        if self.cfg.posterior_history:
-            known = torch.ones_like(x[..., :1])
-            known[:, 0] = 0.0  # the first pair has none before it in the clip
-            x = torch.cat([x, torch.cat([torch.zeros_like(x[:, :1]), x[:, :-1]], dim=1), known], dim=-1)
-        return self.posterior(x)
+        return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
         """With vote_weights: each pixel's weight (B, 1, S, S), positive, from its colour in frames

@@ -91,12 +91,6 @@ class ModelConfig:
     # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
     # the pixels that change between the two frames.
     posterior_frames: bool = False
-    # q(z_t) also reads what it reads of the pair before, (x_{t-2}, x_{t-1}) (zeros, and a bit that
-    # says so, for a clip's first pair): the motion a step starts with. Where bodies keep their
-    # momentum the frames' change is the action's effect plus the velocity it acted on, and only a
-    # third frame shows that velocity (docs/dmc.md: the torques from two frames' angles, R² 0.76;
-    # from three, 0.95).
-    posterior_history: bool = False
     # q(z) also reads, for every whole-pixel shift a kernel can make, how well the previous frame
     # shifted by it explains the pixels that changed (motion.shift_costs): a small agent's move
     # is then in q(z)'s input from the first step, where an encoder would have to learn to see it

@@ -36,7 +36,6 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "rigid_carry": model_cfg.rigid_carry,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
-        "posterior_history": model_cfg.posterior_history,
         "posterior_shifts": latent or model_cfg.posterior_shifts,
         "shift_votes": model_cfg.shift_votes,
         "vote_weights": model_cfg.vote_weights,
