@@ -21,15 +21,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import torch
 
+from clasp_cli.eval.latent import r2
+
 
 def wrap(a: np.ndarray) -> np.ndarray:
     """Angles (or their differences) into [−π, π)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def r2(pred: np.ndarray, y: np.ndarray) -> float:
-    """R² of `pred` for `y` (N, D), the mean over the D outputs."""
-    return float((1 - ((pred - y) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)).mean())
 
 
 def linear(x: np.ndarray, u: np.ndarray, train: np.ndarray) -> float:
