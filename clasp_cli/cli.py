@@ -586,15 +586,6 @@ def train_cmd(
             "link turning about its joint moves whole, instead of by a whole-pixel shift (default: shifts).",
         ),
     ] = None,
-    carry_from_context: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--carry-from-context/--carry-from-previous",
-            help="Carried frames: every predicted frame carries the pixels of the last true frame, moved by the "
-            "steps' motions composed, instead of those of the frame predicted before it, so that what is carried "
-            "is never picked up again from a prediction (default: from the previous frame).",
-        ),
-    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -684,7 +675,6 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
-               "carry_from_context": carry_from_context,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,

@@ -184,7 +184,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
     with pytest.raises(ValueError, match="independence"):
         ModelConfig.from_dict({"independence": 0.5})
     assert ModelConfig.from_dict({"posterior_sigma": 1.0, "hard_masks": False}) == ModelConfig()
-    for name, on in (("posterior_sigma", 0.05), ("hard_masks", True)):
+    for name, on in (("posterior_sigma", 0.05), ("hard_masks", True), ("carry_from_context", True)):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})
     with pytest.raises(ValueError, match="z_dim"):
@@ -227,11 +227,11 @@ def test_the_pixel_mover_moves_a_pixel_by_its_kernels_offset_and_copies_where_th
         mover.head.bias.copy_(taps.flatten())
     pick = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
     pick[:, 3 + 1] = 50.0  # the first kernel's mask everywhere
-    moved = mover(pick, mover.motion(torch.zeros(1, 8)), prev)
+    moved = mover(pick, torch.zeros(1, 8), prev)
     assert (moved[0, 0] > 0.5).nonzero().tolist() == [[6, 3]]
     pick = torch.zeros(1, 3 + len(mover.mask_bias), 16, 16)
     pick[:, 3] = 50.0  # the copy mask: the previous frame as it was
-    torch.testing.assert_close(mover(pick, mover.motion(torch.zeros(1, 8)), prev), prev, atol=1e-6, rtol=0)
+    torch.testing.assert_close(mover(pick, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
 def move_left_2_down_1(mover: PixelMover) -> None:
@@ -256,12 +256,12 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     decoded[:, 3, 5, 5] = 50.0  # pick up the bright pixel only
     decoded[:, 4] = -50.0  # draw over nothing
     with torch.no_grad():
-        out = mover(decoded, mover.motion(torch.zeros(1, 8)), prev)[0, 0]
+        out = mover(decoded, torch.zeros(1, 8), prev)[0, 0]
     assert float(out[6, 3]) == pytest.approx(1.0)  # carried
     assert float(out[5, 5]) == pytest.approx(0.25)  # its old place: drawn anew
     assert float(out[10, 10]) == pytest.approx(0.5)  # the rest: the frame as it was
     decoded[:, 3] = -50.0  # nothing picked up: the previous frame as it was
-    torch.testing.assert_close(mover(decoded, mover.motion(torch.zeros(1, 8)), prev), prev, atol=1e-6, rtol=0)
+    torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
 def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move() -> None:
@@ -276,13 +276,13 @@ def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move(
     decoded[:, 4] = -50.0  # draw over nothing
     g = torch.randn(1, 8)
     with torch.no_grad():
-        still = mover.eval()(decoded, mover.motion(g), prev)  # untrained: no motion, whatever g says
+        still = mover.eval()(decoded, g, prev)  # untrained: no motion, whatever g says
     torch.testing.assert_close(still, prev.expand_as(still), atol=1e-5, rtol=0)
     with torch.no_grad():
         mover.head.weight.zero_()  # the output at q reads R(a)·q: a quarter turn, so the link turns up
         mover.head.bias.copy_(torch.tensor([math.pi / 2, 0.0, 0.0]))
-        out = mover.eval()(decoded, mover.motion(g), prev)[0, 0]
-        soft = mover.train()(decoded, mover.motion(g), prev)[0, 0]
+        out = mover.eval()(decoded, g, prev)[0, 0]
+        soft = mover.train()(decoded, g, prev)[0, 0]
     bright = sorted(map(tuple, (out > 0.9).nonzero().tolist()))
     assert bright == [(y, 16) for y in range(4, 16)]  # all 12 pixels, standing straight up from the joint
     assert float(out[16, 20:28].max()) == pytest.approx(0.25)  # where it was: drawn anew
@@ -290,72 +290,6 @@ def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move(
     assert float((soft - out).abs().max()) < 0.6  # trained bilinearly, to the same place
     with pytest.raises(ValueError, match="rigid_carry .* needs output carry"):
         ModelConfig(**TINY, rigid_carry=True).check()
-
-
-@pytest.mark.parametrize("rigid", [False, True])
-def test_motions_composed_carry_a_frame_as_the_steps_one_after_another_do(rigid: bool) -> None:
-    """`then`: one carry by two steps' motions composed is the two carries in turn. Quarter turns
-    and whole-pixel shifts map pixel centres onto pixel centres, so at the nearest pixel the two
-    must agree exactly; the order matters (a turn then a shift is not a shift then a turn)."""
-    s = 16
-    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=s, carry=True, rounded=True, rigid=rigid).eval()
-    decoded = torch.zeros(1, 3 + 2, s, s)
-    decoded[:, 3] = 50.0  # everything picked up
-    decoded[:, 4] = -50.0  # nothing drawn over
-    x = torch.rand(1, 3, s, s)
-    with torch.no_grad():
-        mover.head.weight.zero_()
-        if rigid:  # a quarter turn about the centre, then a shift of 3 px along x (2/S per pixel)
-            first, second = torch.tensor([math.pi / 2, 0.0, 0.0]), torch.tensor([0.0, 6 / s, 0.0])
-        else:  # 2 px left and 1 px down, then 1 px right (taps of 0..8, 4 the centre)
-            first, second = torch.full((2, 1, 9), -30.0), torch.full((2, 1, 9), -30.0)
-            first[0, :, 6], first[1, :, 3], second[0, :, 3], second[1, :, 4] = 30.0, 30.0, 30.0, 30.0
-        motions = []
-        for bias in (first, second):
-            mover.head.bias.copy_(bias.flatten())
-            motions.append(mover.motion(torch.zeros(1, 8)))
-        in_turn = mover(decoded, motions[1], mover(decoded, motions[0], x))
-        composed = mover(decoded, mover.then(*motions), x)
-        swapped = mover(decoded, mover.then(motions[1], motions[0]), x)
-    torch.testing.assert_close(composed, in_turn, atol=1e-6, rtol=0)
-    assert float((swapped - in_turn).abs().max()) > 0.1
-
-
-def turning_everything(m: CLASP, angle: float) -> None:
-    """Every carry of `m` picks every pixel up, draws over none, and turns it by `angle`."""
-    n = m.cfg.move_kernels
-    with torch.no_grad():
-        m.mover.head.weight.zero_()
-        m.mover.head.bias.copy_(torch.tensor([angle, 0.0, 0.0]).repeat(n))
-        last = m.decoder.ups[-1][0]
-        last.weight[:, 3:] = 0.0
-        last.bias[3:] = torch.tensor([50.0] * n + [-50.0])
-
-
-def test_carried_from_context_a_rollout_never_picks_pixels_up_from_its_own_predictions() -> None:
-    """With carry_from_context the fourth predicted frame is the last true frame carried once, by
-    four steps' turns composed; carried from the frame before, it is resampled four times."""
-    s, angle = 64, math.radians(10)
-    inside = ((torch.arange(s) - (s - 1) / 2) ** 2)[:, None] + ((torch.arange(s) - (s - 1) / 2) ** 2)[None, :] < 28**2
-    cond = frames(1, 1)
-    u = torch.zeros(1, 4)
-    fourth = {}
-    for from_context in (True, False):
-        torch.manual_seed(0)
-        cfg = ModelConfig(**TINY, kind="supervised", output="carry", rigid_carry=True, round_masks=True,
-                          carry_from_context=from_context)  # fmt: skip
-        m = CLASP(cfg).eval()
-        turning_everything(m, angle)
-        with torch.no_grad():
-            c = m.condition(cond)
-            fourth[from_context] = m.render(c, m.rollout_from(c, m.embed_actions(u)))[0, 3]
-    turning_everything(m, 4 * angle)
-    with torch.no_grad():
-        once = m.render(c, m.rollout_from(c, m.embed_actions(u[:, :1])))[0, 0]
-    torch.testing.assert_close(fourth[True][:, inside], once[:, inside], atol=1e-6, rtol=0)
-    assert float((fourth[False][:, inside] - once[:, inside]).abs().mean()) > 0.05
-    with pytest.raises(ValueError, match="carry_from_context .* needs output carry"):
-        ModelConfig(**TINY, carry_from_context=True).check()
 
 
 def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:
@@ -389,8 +323,8 @@ def test_rounded_masks_move_a_pixel_whole_and_leave_no_ghost_when_predicting_onl
         decoded[:, 3, 6, 3] = 0.0
         decoded[:, 4, 6, 3] = 0.4  # ... but where the pixel lands: moved at 0.4, copied at 0.3
     with torch.no_grad():
-        soft = mover.train()(decoded, mover.motion(torch.zeros(1, 8)), prev)[0, 0]
-        rounded = mover.eval()(decoded, mover.motion(torch.zeros(1, 8)), prev)[0, 0]
+        soft = mover.train()(decoded, torch.zeros(1, 8), prev)[0, 0]
+        rounded = mover.eval()(decoded, torch.zeros(1, 8), prev)[0, 0]
     assert 0.55 < float(soft[6, 3]) < 0.95  # training: part of the pixel arrives ...
     assert float(rounded[6, 3]) == pytest.approx(1.0)  # predicting: all of it
     if carry:

@@ -131,8 +131,7 @@ class CLASP(WorldModel):
         Drawn: each decoded from its g, `feats` the first frame's skips (or None). Moved: frame n
         moves the pixels of the frame before it, which for the first P is given, prev (B, P, 3,
         S, S) with its features `feats` (B, P, C, h, w) each (teacher forcing), and after those is
-        the frame predicted before it, encoded anew for its features; with `carry_from_context`,
-        the last given frame instead, by the motions of every step since it composed.
+        the frame predicted before it, encoded anew for its features.
         """
         if not self.moves:
             return self.decode(g, feats)
@@ -142,20 +141,14 @@ class CLASP(WorldModel):
         x = self._move(g0, prev[:, :p].flatten(0, 1), [f[:, :p].flatten(0, 1) for f in feats])
         out = [x.view(b, p, *x.shape[1:])]
         last = out[0][:, -1]
-        source, source_feats = prev[:, p - 1], [f[:, p - 1] for f in feats]
-        motion = self.mover.motion(g[:, p - 1]) if self.cfg.carry_from_context else None
         for t in range(p, n):
-            if self.cfg.carry_from_context:
-                motion = self.mover.then(motion, self.mover.motion(g[:, t]))
-                last = self.mover(self.decoder(g[:, t], source_feats), motion, source)
-            else:
-                last = self._move(g[:, t], last, self.encoder(last)[1])
+            last = self._move(g[:, t], last, self.encoder(last)[1])
             out.append(last[:, None])
         return torch.cat(out, dim=1)
 
     def _move(self, g: torch.Tensor, prev: torch.Tensor, feats: list[torch.Tensor]) -> torch.Tensor:
         """One moved frame (B, 3, S, S) from g (B, g_dim) and the frame before it with its features."""
-        return self.mover(self.decoder(g, feats), self.mover.motion(g), prev)
+        return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
         """The weighted reconstruction term and the plain one (`reconstruction`), for target frames

@@ -83,11 +83,6 @@ class ModelConfig:
     # al.'s STP) instead of a whole-pixel shift, so that a link turning about its joint is carried
     # in one piece; sampled bilinearly in training, at the nearest pixel when the masks are rounded.
     rigid_carry: bool = False
-    # Carried frames: every predicted frame carries the pixels of the last true frame, by its steps'
-    # motions composed, instead of those of the frame predicted before it. Re-picked from a
-    # prediction, a thin link or a small agent loses pixels at every step and frays within a few
-    # frames, where the exact motion is given as well (docs/dmc.md).
-    carry_from_context: bool = False
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
@@ -192,10 +187,6 @@ class ModelConfig:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
         if self.rigid_carry and self.output != "carry":
             raise ValueError(f"rigid_carry is how carried frames move: it needs output carry, got {self.output!r}")
-        if self.carry_from_context and self.output != "carry":
-            raise ValueError(
-                f"carry_from_context is what frames are carried from: it needs output carry, got {self.output!r}"
-            )
         if self.shift_votes and not self.posterior_shifts:
             raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
         if self.vote_weights and not self.shift_votes:
@@ -254,6 +245,8 @@ _REMOVED = {
     "posterior_sigma": 1.0,
     "hard_masks": False,
     "comp_segments": False,
+    "posterior_history": False,
+    "carry_from_context": False,
 }
 
 

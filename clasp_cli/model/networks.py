@@ -164,40 +164,14 @@ class PixelMover(nn.Module):
             return (CARRY_BIAS,) * (self.kernels + 1)
         return (COPY_BIAS,) + (0.0,) * (self.kernels + 1)
 
-    def motion(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Each kernel's motion, read from the step's state g (B, g_dim). Shifts: the horizontal and
-        the vertical pass as banded matrices, (B, n, 1, S, S) each. Rigid: the map from each output
-        point to where it is read, (B, n, 3, 3) homogeneous in normalised coordinates (the frame's
-        centre at 0), and the same again (one form for both)."""
-        n = self.kernels
-        if self.rigid:
-            a, tx, ty = self.head(g).view(-1, n, 3).unbind(-1)
-            cos, sin, zero = a.cos(), a.sin(), torch.zeros_like(a)
-            m = torch.stack([cos, -sin, tx, sin, cos, ty, zero, zero, zero + 1], dim=-1).view(-1, n, 3, 3)
-            return m, m
-        k, s = self.size, self.band.shape[-1]
-        w = self.head(g).view(-1, k).softmax(-1)  # (B·2·n, k)
-        if self.whole:  # straight through: whole pixels moved, the softmax's gradient
-            w = F.one_hot(w.argmax(-1), k).to(w.dtype) + w - w.detach()
-        mx, my = (w @ self.band.view(k, s * s)).view(-1, 2, n, 1, s, s).unbind(1)
-        return mx, my
-
-    @staticmethod
-    def then(first: tuple[torch.Tensor, torch.Tensor], second: tuple[torch.Tensor, torch.Tensor]) -> tuple:
-        """The motion that moves a frame as `first` and then `second` do (both from `motion`): the
-        frame read where `first` reads it at the points where `second` reads, so both factors
-        multiply on the right (for shifts, out = myᵀ·x·mx)."""
-        return first[0] @ second[0], first[1] @ second[1]
-
-    def forward(
-        self, decoded: torch.Tensor, motion: tuple[torch.Tensor, torch.Tensor], prev: torch.Tensor
-    ) -> torch.Tensor:
+    def forward(self, decoded: torch.Tensor, g: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
         """The frame (B, 3, S, S): `decoded` (B, 3 + masks, S, S) the decoder's image and mask
-        logits, `motion` the kernels' (from `motion`), prev (B, 3, S, S) the frame they move."""
+        logits, g (B, g_dim) the step's state, prev (B, 3, S, S) the frame before."""
+        b, _, s, _ = prev.shape
         n = self.kernels
         drawn = decoded[:, :3]
         if not self.carry:
-            mx, my = motion
+            mx, my = self._shifts(g, s)
             # out[i, j] = Σ_d wy[d]·Σ_e wx[e]·prev[i + d − r, j + e − r]: along x, then along y.
             moved = my.transpose(-1, -2) @ (prev[:, None].contiguous() @ mx)  # (B, n, 3, S, S)
             layers = torch.cat([prev[:, None], moved, drawn[:, None]], dim=1)  # (B, n + 2, 3, S, S)
@@ -209,9 +183,9 @@ class PixelMover(nn.Module):
         alpha = self._decided((decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid())[:, :, None]  # (B, n, 1, S, S)
         layers = torch.cat([alpha * prev[:, None], alpha], dim=2)  # premultiplied colour and cover
         if self.rigid:
-            moved = self._turned(layers, motion[0])
+            moved = self._turned(layers, g)
         else:
-            mx, my = motion
+            mx, my = self._shifts(g, s)
             moved = my.transpose(-1, -2) @ (layers @ mx)  # (B, n, 4, S, S)
         kept = (1 - alpha).prod(1)  # what no kernel picked up stays; the rest is drawn anew
         out = kept * prev + (1 - kept) * drawn
@@ -220,11 +194,23 @@ class PixelMover(nn.Module):
         over = self._decided(decoded[:, 3 + n :].sigmoid())
         return over * drawn + (1 - over) * out
 
-    def _turned(self, layers: torch.Tensor, maps: torch.Tensor) -> torch.Tensor:
-        """`layers` (B, n, C, S, S) each carried by its kernel's rigid motion `maps` (B, n, 3, 3): the
-        output at q is the layer at the map's image of q (what comes from outside the frame is empty)."""
+    def _shifts(self, g: torch.Tensor, s: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each kernel's horizontal and vertical pass as banded matrices, (B, n, 1, S, S) each."""
+        k, n = self.size, self.kernels
+        w = self.head(g).view(-1, k).softmax(-1)  # (B·2·n, k)
+        if self.whole:  # straight through: whole pixels moved, the softmax's gradient
+            w = F.one_hot(w.argmax(-1), k).to(w.dtype) + w - w.detach()
+        mx, my = (w @ self.band.view(k, s * s)).view(-1, 2, n, 1, s, s).unbind(1)
+        return mx, my
+
+    def _turned(self, layers: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """`layers` (B, n, C, S, S) each carried by its kernel's rigid motion: the output at q is
+        the layer at R(a)·q + t, for the turn a and shift t read from g (normalised coordinates, the
+        frame's centre at 0; what comes from outside the frame is empty)."""
         b, n, c, s, _ = layers.shape
-        theta = maps[:, :, :2].reshape(b * n, 2, 3)
+        a, tx, ty = self.head(g).view(b * n, 3).unbind(-1)
+        cos, sin = a.cos(), a.sin()
+        theta = torch.stack([cos, -sin, tx, sin, cos, ty], dim=-1).view(b * n, 2, 3)
         grid = F.affine_grid(theta, [b * n, c, s, s], align_corners=False)
         mode = "nearest" if self.rounded and not self.training else "bilinear"
         flat = layers.reshape(b * n, c, s, s)
