@@ -108,7 +108,6 @@ LIMITS: dict[str, Limit] = {
     "labeled": Limit(1, BIG),
     "labeled_in_training": Limit(1, BIG),
     "label_weight": Limit(0, 1e6),
-    "mask_coherence": Limit(0, 1e6),
     "steps": Limit(1, BIG),
     "batch_size": Limit(1, 65_536),
     "lr": Limit(0, 1, lo_open=True),
@@ -587,14 +586,6 @@ def train_cmd(
             "link turning about its joint moves whole, instead of by a whole-pixel shift (default: shifts).",
         ),
     ] = None,
-    mask_coherence: Annotated[
-        Optional[float],
-        typer.Option(
-            metavar="C",
-            help="Moved or carried frames: c of a training term on the masks that costs where they part between "
-            "neighbouring pixels of like colour, so that one body is carried whole by one kernel (default: 0, off).",
-        ),
-    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -655,7 +646,7 @@ def train_cmd(
         mcfg, tcfg = build_config(
             preset, model, objective, steps=steps, batch_size=batch_size, lr=lr, lr_drop_step=lr_drop_step,
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
-            labeled_in_training=labeled_in_training, label_weight=label_weight, mask_coherence=mask_coherence,
+            labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
             z_dim=z_dim,
         )  # fmt: skip

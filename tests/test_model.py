@@ -184,7 +184,12 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
     with pytest.raises(ValueError, match="independence"):
         ModelConfig.from_dict({"independence": 0.5})
     assert ModelConfig.from_dict({"posterior_sigma": 1.0, "hard_masks": False}) == ModelConfig()
-    for name, on in (("posterior_sigma", 0.05), ("hard_masks", True), ("carry_from_context", True)):
+    for name, on in (
+        ("posterior_sigma", 0.05),
+        ("hard_masks", True),
+        ("carry_from_context", True),
+        ("mask_coherence", 1.0),
+    ):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})
     with pytest.raises(ValueError, match="z_dim"):
@@ -290,42 +295,6 @@ def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move(
     assert float((soft - out).abs().max()) < 0.6  # trained bilinearly, to the same place
     with pytest.raises(ValueError, match="rigid_carry .* needs output carry"):
         ModelConfig(**TINY, rigid_carry=True).check()
-
-
-def test_incoherence_costs_a_body_split_between_kernels_not_a_mask_on_its_edge() -> None:
-    """A 6×6 bright square on a dark floor: picked up whole by one kernel, the masks part only on
-    its edge, where the colours differ, and cost nearly nothing; split between the two kernels
-    down its middle, they part at 6 pairs of alike pixels, twice (one edge a mask)."""
-    s = 16
-    mover = PixelMover(g_dim=8, kernels=2, size=9, image_size=s, carry=True)
-    prev = torch.full((1, 3, s, s), 0.1)
-    prev[0, :, 5:11, 5:11] = 0.9
-    whole = torch.full((1, 3 + 3, s, s), -50.0)
-    whole[:, 3, 5:11, 5:11] = 50.0
-    split = whole.clone()
-    split[:, 3, 5:11, 8:11] = -50.0
-    split[:, 4, 5:11, 8:11] = 50.0
-    with torch.no_grad():
-        assert float(mover.incoherence(whole, prev)) < 1e-3
-        assert float(mover.incoherence(split, prev)) == pytest.approx(12.0, abs=1e-3)
-
-
-@pytest.mark.parametrize("kind", ["clasp", "supervised"])
-def test_mask_coherence_adds_its_term_to_the_loss_in_training_only(kind: str) -> None:
-    x = frames(2, 5)
-    u = torch.randn(2, 4)
-    parts = {}
-    for c in (0.0, 2.0):
-        torch.manual_seed(0)
-        m = CLASP(ModelConfig(**TINY, kind=kind, output="carry", mask_coherence=c))
-        torch.manual_seed(1)
-        loss, logs = m.loss(x, n_cond=2, actions=u)
-        parts[c] = (float(loss.detach()), float(logs["rec"]), float(logs.get("incoherence", 0.0)))
-    (off, rec_off, _), (on, rec_on, spread) = parts[0.0], parts[2.0]
-    assert rec_on == pytest.approx(rec_off) and spread > 0
-    assert on - off == pytest.approx(2.0 * spread, abs=1e-3)  # float32 at a loss of ~10³
-    with torch.no_grad():
-        assert float(m.eval().loss(x, n_cond=2, actions=u)[1]["incoherence"]) == 0.0  # predicting: not asked
 
 
 def test_a_composed_frame_per_frame_weighs_as_one_predicted_frame() -> None:

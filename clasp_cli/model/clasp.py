@@ -133,33 +133,22 @@ class CLASP(WorldModel):
         S, S) with its features `feats` (B, P, C, h, w) each (teacher forcing), and after those is
         the frame predicted before it, encoded anew for its features.
         """
-        return self._frames(g, prev, feats)[0]
-
-    def _frames(self, g: torch.Tensor, prev: torch.Tensor | None, feats: list[torch.Tensor] | None) -> tuple:
-        """`frames_from`, and the masks' incoherence (PixelMover.incoherence) averaged over the
-        frames: 0 where frames are drawn, or mask_coherence is off, or the model is not training."""
         if not self.moves:
-            return self.decode(g, feats), g.new_zeros(())
+            return self.decode(g, feats)
         b, n = g.shape[:2]
         p = min(prev.shape[1], n)
         g0 = g[:, :p].flatten(0, 1)
-        x, spread = self._move(g0, prev[:, :p].flatten(0, 1), [f[:, :p].flatten(0, 1) for f in feats])
-        out, spreads = [x.view(b, p, *x.shape[1:])], [spread.view(b, p)]
+        x = self._move(g0, prev[:, :p].flatten(0, 1), [f[:, :p].flatten(0, 1) for f in feats])
+        out = [x.view(b, p, *x.shape[1:])]
         last = out[0][:, -1]
         for t in range(p, n):
-            last, spread = self._move(g[:, t], last, self.encoder(last)[1])
+            last = self._move(g[:, t], last, self.encoder(last)[1])
             out.append(last[:, None])
-            spreads.append(spread[:, None])
-        return torch.cat(out, dim=1), torch.cat(spreads, dim=1).mean()
+        return torch.cat(out, dim=1)
 
-    def _move(self, g: torch.Tensor, prev: torch.Tensor, feats: list[torch.Tensor]) -> tuple:
-        """One moved frame (B, 3, S, S) from g (B, g_dim) and the frame before it with its features,
-        and its masks' incoherence (B,) where training asks for it (else zeros)."""
-        decoded = self.decoder(g, feats)
-        frame = self.mover(decoded, g, prev)
-        if self.training and self.cfg.mask_coherence:
-            return frame, self.mover.incoherence(decoded, prev)
-        return frame, frame.new_zeros(frame.shape[0])
+    def _move(self, g: torch.Tensor, prev: torch.Tensor, feats: list[torch.Tensor]) -> torch.Tensor:
+        """One moved frame (B, 3, S, S) from g (B, g_dim) and the frame before it with its features."""
+        return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
         """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
@@ -236,15 +225,14 @@ class CLASP(WorldModel):
 
     def prediction_term(
         self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor, n_cond: int
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """L_pred: reconstruct every frame after the first from the previous one (the conditioning
         frames' encodings, then the generator's own outputs) and z. Only the teacher-forced steps'
-        error reaches q(z) when `teacher_posterior`. Returns the weighted term, the plain one and
-        the masks' incoherence (`_frames`)."""
+        error reaches q(z) when `teacher_posterior`. Returns the weighted term and the plain one."""
         if self.cfg.teacher_posterior:
             z = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1)
-        x_hat, spread = self._frames(self.unroll(g[:, :n_cond], z), frames[:, :n_cond], skips)
-        return (*self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1]), spread)
+        x_hat = self.frames_from(self.unroll(g[:, :n_cond], z), frames[:, :n_cond], skips)
+        return self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
 
     def composition_term(
         self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor
@@ -276,21 +264,16 @@ class CLASP(WorldModel):
             if actions is None:
                 raise ValueError("the supervised model trains on action labels")
             g_hat = self.unroll(g[:, :n_cond], self.embed_actions(actions))
-            x_hat, spread = self._frames(g_hat, frames[:, :n_cond], skips)
+            x_hat = self.frames_from(g_hat, frames[:, :n_cond], skips)
             rec, plain = self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
-            loss = rec + cfg.mask_coherence * spread
             logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
-            if cfg.mask_coherence:
-                logs["incoherence"] = spread
-            return loss, detached({**logs, "loss": loss})
+            return rec, detached({**logs, "loss": rec})
         mu, logvar = self.infer(frames, g)
         z = sample(mu, logvar, self.beta_scale)  # the warm-up opens the bottleneck: from z = μ to a sample
-        rec, plain, spread = self.prediction_term(frames, g, skips, z, n_cond)
+        rec, plain = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
-        loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free) + cfg.mask_coherence * spread
+        loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
-        if cfg.mask_coherence:
-            logs["incoherence"] = spread
         composed = composition_targets(cfg, frames.shape[1])
         if composed:
             rec_comp, kl_nu = self.composition_term(frames, g, skips, z)

@@ -83,11 +83,6 @@ class ModelConfig:
     # al.'s STP) instead of a whole-pixel shift, so that a link turning about its joint is carried
     # in one piece; sampled bilinearly in training, at the nearest pixel when the masks are rounded.
     rigid_carry: bool = False
-    # c of a term c·Σ w·|m(p) − m(q)| on the masks of moved or carried frames, over neighbouring
-    # pixels p, q whose colours in the frame read are alike (weight w; PixelMover.incoherence): a
-    # body of one colour is then picked up whole by one kernel, not split between two, which rounded
-    # carries it in pieces (docs/pusht.md). 0: off.
-    mask_coherence: float = 0.0
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
@@ -252,6 +247,7 @@ _REMOVED = {
     "comp_segments": False,
     "posterior_history": False,
     "carry_from_context": False,
+    "mask_coherence": 0.0,
 }
 
 

@@ -88,9 +88,6 @@ class Decoder(nn.Module):
 # The copy mask's head start: the first prediction is the previous frame (the start state's error)
 # rather than a blur of it, and the masks open where moving pixels pays.
 COPY_BIAS = 3.0
-# Colour distance (on [0, 1]) at which two neighbouring pixels count as alike to PixelMover.incoherence
-# e^-1/2 of the way: codec noise (a few hundredths) is alike, a body against its floor is not.
-MASK_EDGE = 0.05
 # Carried frames start with nothing picked up and nothing drawn over (sigmoid(-4) ≈ 0.02): the
 # previous frame as it was.
 CARRY_BIAS = -4.0
@@ -218,25 +215,6 @@ class PixelMover(nn.Module):
         mode = "nearest" if self.rounded and not self.training else "bilinear"
         flat = layers.reshape(b * n, c, s, s)
         return F.grid_sample(flat, grid, mode=mode, padding_mode="zeros", align_corners=False).view(b, n, c, s, s)
-
-    def incoherence(self, decoded: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-        """How far the soft masks (B, M, S, S) part between neighbouring pixels that look alike in
-        the frame they read, prev (B, 3, S, S): Σ over masks and 4-neighbour pairs (p, q) of
-        w·|m(p) − m(q)|, w = exp(−‖prev(p) − prev(q)‖² / 2σ²), σ = MASK_EDGE; one number a frame (B,).
-        A body of one colour split between two kernels costs at every pair along the split, a mask
-        edge on the body's own edge almost nothing: rounded, a split body arrives in pieces."""
-        if self.carry:
-            n = self.kernels
-            masks = torch.cat([(decoded[:, 3 : 3 + n] + self.pick(prev)).sigmoid(), decoded[:, 3 + n :].sigmoid()], 1)
-        else:
-            masks = decoded[:, 3:].softmax(1)
-        total = masks.new_zeros(masks.shape[0])
-        for dim in (-1, -2):
-            n_px = prev.shape[dim] - 1
-            alike = (-(prev.narrow(dim, 1, n_px) - prev.narrow(dim, 0, n_px)).pow(2).sum(1) / (2 * MASK_EDGE**2)).exp()
-            parted = (masks.narrow(dim, 1, n_px) - masks.narrow(dim, 0, n_px)).abs()
-            total = total + (parted * alike[:, None]).flatten(1).sum(-1)
-        return total
 
     def _decided(self, mask: torch.Tensor) -> torch.Tensor:
         """A sigmoid mask as it is, or rounded to 0 or 1 (`rounded`, when predicting)."""
