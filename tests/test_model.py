@@ -187,6 +187,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
     for name, on in (
         ("posterior_sigma", 0.05),
         ("hard_masks", True),
+        ("posterior_history", True),
         ("carry_from_context", True),
         ("mask_coherence", 1.0),
     ):
