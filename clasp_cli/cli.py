@@ -586,6 +586,14 @@ def train_cmd(
             "link turning about its joint moves whole, instead of by a whole-pixel shift (default: shifts).",
         ),
     ] = None,
+    reencode: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--reencode/--no-reencode",
+            help="After the conditioning frames, the generator reads the encoding of the frame it predicted "
+            "(Denton & Fergus) instead of its own previous output (the paper's; default).",
+        ),
+    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -675,6 +683,7 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
+               "reencode": reencode,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,

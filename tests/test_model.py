@@ -199,26 +199,52 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ModelConfig.from_dict({"beta_z": float("nan")})
 
 
+@pytest.mark.parametrize("reencode", [False, True])
 @pytest.mark.parametrize("kind", ["clasp", "supervised"])
 @pytest.mark.parametrize("output", ["draw", "move", "carry", "carry-rigid"])
-def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str) -> None:
+def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, output: str, reencode: bool) -> None:
     """The conditioning transitions are read once (Conditioning.state); every rollout from them
-    must predict what unrolling the whole sequence would."""
+    must predict what unrolling the whole sequence would, and what the planner scores and keeps."""
     torch.manual_seed(0)
     rigid = output == "carry-rigid"
-    m = CLASP(ModelConfig(**TINY, kind=kind, output="carry" if rigid else output, rigid_carry=rigid)).eval()
+    cfg = ModelConfig(**TINY, kind=kind, output="carry" if rigid else output, rigid_carry=rigid, reencode=reencode)
+    m = CLASP(cfg).eval()
     cond = frames(1, 3)
     z_cond = torch.randn(1, 2, 10)
     latents = torch.randn(4, 3, 10)
     with torch.no_grad():
-        g = m.encode(cond)[0]
-        full = m.unroll(g.expand(4, -1, -1), torch.cat([z_cond.expand(4, -1, -1), latents], dim=1))[:, 2:]
+        g, skips = m.encode(cond)
+        feats = None if skips is None else [f.expand(4, *f.shape[1:]) for f in skips]
+        z = torch.cat([z_cond.expand(4, -1, -1), latents], dim=1)
+        full = m.unroll_frames(g.expand(4, -1, -1), z, cond.expand(4, -1, -1, -1, -1), feats)[:, 2:]
         c = m.condition(cond, z_cond)
-        shared = m.rollout_from(c, latents)
-        torch.testing.assert_close(shared, full, rtol=1e-5, atol=1e-6)
+        made = m.rollout(c, latents)
+        torch.testing.assert_close(made, full, rtol=1e-5, atol=1e-5)
         # Each rollout's frames, made alone, are the batch's (the planner decodes the one it keeps).
-        made = m.render(c, shared)
-        torch.testing.assert_close(m.render(c, shared[2:3])[0], made[2], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(m.rollout(c, latents[2:3])[0], made[2], rtol=1e-5, atol=1e-5)
+        last, keep = m.imagine(c, latents)
+        torch.testing.assert_close(last, made[:, -1], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(keep(1), made[1], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("reencode", [False, True])
+@pytest.mark.parametrize("output", ["draw", "carry"])
+def test_reencode_reads_the_predicted_frame_in_place_of_the_generators_output(output: str, reencode: bool) -> None:
+    """After the given frame, the generator's input is the encoding of the frame it predicted
+    (reencode), or its own previous output (the paper's recurrence)."""
+    torch.manual_seed(0)
+    m = CLASP(ModelConfig(**TINY, output=output, reencode=reencode)).eval()
+    inputs, outputs = [], []
+
+    def record(module: torch.nn.Module, inp: tuple, out: tuple) -> None:
+        inputs.append(inp[0])
+        outputs.append(out[0])
+
+    m.generator.register_forward_hook(record)
+    with torch.no_grad():
+        x = m.generate(frames(1, 1), torch.randn(1, 2, 10))
+        read = m.encoder(x[:, 0])[0] if reencode else outputs[0]
+    torch.testing.assert_close(inputs[1][:, : m.cfg.g_dim], read)
 
 
 def test_the_pixel_mover_moves_a_pixel_by_its_kernels_offset_and_copies_where_the_mask_says() -> None:

@@ -198,11 +198,10 @@ class CLASP(WorldModel):
         """The generator: LSTM(LSTM(x_{t-2}, z_{t-1}), z_t).
 
         g_cond (B, K, g_dim) are the encoded conditioning frames, latents (B, N, z_dim) with N >= K-1.
-        Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that
-        its own previous output: predictions are never re-encoded. The supervised model's latents
-        are action embeddings; they (and z, with latent_transform) also transform the LSTM's
-        output. Returns (B, N, g_dim).
-        """
+        Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that its
+        own previous output (`unroll_frames`: or the frame it predicted). The supervised model's
+        latents are action embeddings; they (and z, with latent_transform) also transform the
+        LSTM's output. Returns (B, N, g_dim)."""
         return self._unroll(g_cond, latents, indicator)[0]
 
     def _unroll(
@@ -221,6 +220,31 @@ class CLASP(WorldModel):
             out.append(prev)
         return torch.stack(out, dim=1), state
 
+    def unroll_frames(
+        self,
+        g_cond: torch.Tensor,
+        latents: torch.Tensor,
+        prev: torch.Tensor,
+        feats: list | None,
+        state: list | None = None,
+    ) -> torch.Tensor:
+        """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from K given frames: their
+        encodings g_cond, the frames prev (B, K, 3, S, S) and their features `feats` (the first
+        frame's skips where frames are drawn). While the given frames last the steps read them; each
+        step after reads its own previous output, or with `reencode` the frame predicted before it."""
+        if not self.cfg.reencode:
+            return self.frames_from(self._unroll(g_cond, latents, state=state)[0], prev, feats)
+        k = g_cond.shape[1]
+        g, state = self._unroll(g_cond, latents[:, :k], state=state)
+        xs = [self.frames_from(g, prev, feats)]
+        last = xs[0][:, -1]
+        for t in range(k, latents.shape[1]):
+            enc, last_feats = self.encoder(last)
+            g_t, state = self._unroll(enc[:, None], latents[:, t : t + 1], state=state)
+            last = self._move(g_t[:, 0], last, last_feats) if self.moves else self.decode(g_t, feats)[:, 0]
+            xs.append(last[:, None])
+        return torch.cat(xs, dim=1)
+
     # --- the objective: L_pred + β_z·KL(z) + L_comp + β_ν·KL(ν) ---------------------------------
 
     def prediction_term(
@@ -231,7 +255,7 @@ class CLASP(WorldModel):
         error reaches q(z) when `teacher_posterior`. Returns the weighted term and the plain one."""
         if self.cfg.teacher_posterior:
             z = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1)
-        x_hat = self.frames_from(self.unroll(g[:, :n_cond], z), frames[:, :n_cond], skips)
+        x_hat = self.unroll_frames(g[:, :n_cond], z, frames[:, :n_cond], skips)
         return self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
 
     def composition_term(
@@ -263,8 +287,7 @@ class CLASP(WorldModel):
         if cfg.supervised:
             if actions is None:
                 raise ValueError("the supervised model trains on action labels")
-            g_hat = self.unroll(g[:, :n_cond], self.embed_actions(actions))
-            x_hat = self.frames_from(g_hat, frames[:, :n_cond], skips)
+            x_hat = self.unroll_frames(g[:, :n_cond], self.embed_actions(actions), frames[:, :n_cond], skips)
             rec, plain = self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
             logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
             return rec, detached({**logs, "loss": rec})
@@ -316,8 +339,7 @@ class CLASP(WorldModel):
         or, by default, the posterior means; `latents` (B, N, z_dim) drive the N frames after the
         last conditioning frame. Returns the N predicted frames (B, N, 3, S, S).
         """
-        c = self.condition(cond, cond_latents)
-        return self.render(c, self.rollout_from(c, latents))
+        return self.rollout(self.condition(cond, cond_latents), latents)
 
     @torch.no_grad()
     def condition(self, cond: torch.Tensor, cond_latents: torch.Tensor | None = None) -> Conditioning:
@@ -354,29 +376,26 @@ class CLASP(WorldModel):
         The frame is decoded for the planner to score: the generator's own output is trained only
         through the decoder, not to match the encoder's, and scoring it against the goal's encoding
         directly failed (docs/benchmarks.md)."""
-        g = self.rollout_from(state, latents)
-        if self.moves:  # each frame moves the one before: all of them are made
-            x = self.render(state, g)
+        if self.moves or self.cfg.reencode:  # each frame is made from the one before: all of them are
+            x = self.rollout(state, latents)
             return x[:, -1], lambda i: x[i]
-        last = self.render(state, g[:, -1:])[:, 0]  # only the last frame is scored
-        return last, lambda i: self.render(state, g[i : i + 1])[0]
+        m = latents.shape[0]
+        g = self._unroll(state.g[:, -1:].expand(m, -1, -1), latents, state=self._shared(state, m)[0])[0]
+        last = self.decode(g[:, -1:], self._shared(state, m)[1])[:, 0]  # only the last frame is scored
+        return last, lambda i: self.decode(g[i : i + 1], self._shared(state, 1)[1])[0]
 
-    @torch.no_grad()
-    def rollout_from(self, c: Conditioning, latents: torch.Tensor) -> torch.Tensor:
-        """`generate` without making frames, from encoded conditioning: the predicted encodings
-        (B, N, g_dim). Conditioning of batch 1 is shared by all B latent sequences (the planner's
-        M rollouts)."""
-        b = latents.shape[0]
+    def _shared(self, c: Conditioning, b: int) -> tuple[list | None, list | None, torch.Tensor]:
+        """Conditioning of batch 1 or b as b rollouts read it: the generator's state; the first frame's
+        skips, or the last frame's features (b, 1, …) where frames are moved; that frame (b, 1, 3, S, S)."""
         state = None if c.state is None else [(h.expand(b, -1), s.expand(b, -1)) for h, s in c.state]
-        return self._unroll(c.g[:, -1:].expand(b, -1, -1), latents, state=state)[0]
+        skips = None if c.skips is None else [f.expand(b, *f.shape[1:]) for f in c.skips]
+        feats = [f[:, None] for f in skips] if self.moves else skips
+        return state, feats, c.last.expand(b, *c.last.shape[1:])[:, None]
 
     @torch.no_grad()
-    def render(self, c: Conditioning, g: torch.Tensor) -> torch.Tensor:
-        """The frames (B, N, 3, S, S) of predicted encodings g (B, N, g_dim) after conditioning `c`
-        (batch B, or 1 shared by all B)."""
-        b = g.shape[0]
-        skips = None if c.skips is None else [f.expand(b, *f.shape[1:]) for f in c.skips]
-        if not self.moves:
-            return self.decode(g, skips)
-        last = c.last.expand(b, *c.last.shape[1:])[:, None]
-        return self.frames_from(g, last, [f[:, None] for f in skips])
+    def rollout(self, c: Conditioning, latents: torch.Tensor) -> torch.Tensor:
+        """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from encoded conditioning
+        (batch B, or 1 shared by all B: the planner's M rollouts)."""
+        b = latents.shape[0]
+        state, feats, last = self._shared(c, b)
+        return self.unroll_frames(c.g[:, -1:].expand(b, -1, -1), latents, last, feats, state)

@@ -86,6 +86,11 @@ class ModelConfig:
     # When the model predicts (not in training), each mask of moved or carried frames says yes or
     # no per pixel: half-carried pixels compound over a rollout into haze (model/networks.py).
     round_masks: bool = False
+    # After the conditioning frames the generator reads the encoding of the frame it predicted
+    # before (Denton & Fergus's recurrence), not its own previous output (the paper's, which saves
+    # that encoding): where frames are carried, the next move is then read from where the carried
+    # agent is, not from where the generator's state says it sent it.
+    reencode: bool = False
     # q(z_t | x_t, x_{t-1}) read from the two frames stacked, by an encoder of its own, instead of
     # from their encodings g. Where frames are carried, the decoder copies what it draws from the
     # previous frame, so nothing makes g hold a small agent's position to a pixel; the move is in
