@@ -2,9 +2,9 @@
 
 One class for three of the four model kinds (ModelConfig.kind): `clasp`; `baseline`, Denton &
 Fergus's SVG without composition; and `supervised`, the action-conditioned model after Oh et al.
-2015 (the paper's upper bound), which replaces z by an embedding of the true action. Frames are (B, T, 3, S, S) floats in [0, 1]. z_t is the latent of
-the transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-1) are degrees.
-"""
+2015 (the paper's upper bound), which replaces z by an embedding of the true action. Frames are
+(B, T, 3, S, S) floats in [0, 1]. z_t is the latent of the transition from frame t-1 to frame t
+(index t-1 in arrays); actions u (B, T-1) are degrees."""
 
 from __future__ import annotations
 
@@ -37,10 +37,9 @@ VOTE_WEIGHT_GAIN = 10.0
 
 
 class Conditioning(NamedTuple):
-    """Encoded conditioning frames: g (B, K, g_dim), skip features (the first frame's where frames
-    are drawn, the last frame's where they are moved), latents between them (B, K-1, z), the
-    generator's state after reading them (None for one frame: the zero state), so that every
-    rollout from them starts at the last frame, and that last frame (B, 3, S, S)."""
+    """Encoded conditioning frames: g (B, K, g_dim), skip features (the first frame's where frames are
+    drawn, the last frame's where they are moved), latents between them (B, K-1, z), the generator's
+    state after reading them (None for one frame), where every rollout starts; the last frame."""
 
     g: torch.Tensor
     skips: list[torch.Tensor] | None
@@ -151,13 +150,14 @@ class CLASP(WorldModel):
         return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
-        """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
+        """The weighted (and tolerant) reconstruction term and the plain one, for target frames
         (B, N, 3, S, S) predicted from `source` (their previous true frames, same shape)."""
-        plain = reconstruction(x_hat, target)
-        if not self.cfg.motion_weight:
+        plain, cfg = reconstruction(x_hat, target), self.cfg
+        if not cfg.motion_weight and not cfg.tolerance:
             return plain, plain
-        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
-        return reconstruction(x_hat, target, w), plain
+        kinds = self.kind_colours if cfg.kind_weights else None
+        w = motion_weights(target, source, cfg.motion_weight, kinds) if cfg.motion_weight else None
+        return reconstruction(x_hat, target, w, cfg.tolerance), plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings
@@ -376,12 +376,12 @@ class CLASP(WorldModel):
         The frame is decoded for the planner to score: the generator's own output is trained only
         through the decoder, not to match the encoder's, and scoring it against the goal's encoding
         directly failed (docs/benchmarks.md)."""
-        if self.moves or self.cfg.reencode:  # each frame is made from the one before: all of them are
+        if self.moves or self.cfg.reencode:  # each frame is made from the one before: all are made
             x = self.rollout(state, latents)
             return x[:, -1], lambda i: x[i]
-        m = latents.shape[0]
-        g = self._unroll(state.g[:, -1:].expand(m, -1, -1), latents, state=self._shared(state, m)[0])[0]
-        last = self.decode(g[:, -1:], self._shared(state, m)[1])[:, 0]  # only the last frame is scored
+        m, (start, skips, _) = latents.shape[0], self._shared(state, latents.shape[0])
+        g = self._unroll(state.g[:, -1:].expand(m, -1, -1), latents, state=start)[0]
+        last = self.decode(g[:, -1:], skips)[:, 0]  # only the last frame is scored
         return last, lambda i: self.decode(g[i : i + 1], self._shared(state, 1)[1])[0]
 
     def _shared(self, c: Conditioning, b: int) -> tuple[list | None, list | None, torch.Tensor]:
@@ -396,6 +396,5 @@ class CLASP(WorldModel):
     def rollout(self, c: Conditioning, latents: torch.Tensor) -> torch.Tensor:
         """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from encoded conditioning
         (batch B, or 1 shared by all B: the planner's M rollouts)."""
-        b = latents.shape[0]
-        state, feats, last = self._shared(c, b)
-        return self.unroll_frames(c.g[:, -1:].expand(b, -1, -1), latents, last, feats, state)
+        state, feats, last = self._shared(c, latents.shape[0])
+        return self.unroll_frames(c.g[:, -1:].expand(latents.shape[0], -1, -1), latents, last, feats, state)
