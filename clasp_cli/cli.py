@@ -119,7 +119,6 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
-    "tolerance": Limit(0, 8),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -611,14 +610,6 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
-    tolerance: Annotated[
-        Optional[int],
-        typer.Option(
-            metavar="PX",
-            help="Each pixel's error is to the nearest colour within PX pixels, both ways, so that a thin part "
-            "drawn a pixel off costs less than one left out (default 0: the plain error).",
-        ),
-    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -693,7 +684,7 @@ def train_cmd(
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
                "reencode": reencode,
-               "motion_weight": motion_weight, "tolerance": tolerance, "posterior_frames": posterior_frames,
+               "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,

@@ -17,7 +17,6 @@ from clasp_cli.model.motion import (
     reconstruction,
     shift_costs,
     shift_votes,
-    tolerant_error,
 )
 from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
@@ -191,6 +190,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ("posterior_history", True),
         ("carry_from_context", True),
         ("mask_coherence", 1.0),
+        ("tolerance", 1),
     ):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})
@@ -604,22 +604,6 @@ def test_a_unit_posterior_starts_with_a_mean_at_its_inputs_scale_and_one_sigma_f
         (mu_d, _), (mu_u, logvar_u) = default(x), unit(x)
     assert mu_d.std(0).mean() < 0.2 < 0.5 < mu_u.std(0).mean() < 2.0  # the default's mean is near a constant
     assert torch.allclose(logvar_u, torch.zeros_like(logvar_u))
-
-
-def test_the_tolerant_error_forgives_a_pixel_off_but_not_a_part_left_out_or_hazed() -> None:
-    truth = torch.zeros(1, 1, 3, 16, 16)
-    truth[..., 8, 4:12] = 1.0  # a thin link, 1 px wide
-    off = torch.roll(truth, 1, dims=-2)  # drawn a pixel off
-    gone, haze = torch.zeros_like(truth), 0.5 * (truth + off)
-    plain = [reconstruction(x, truth).item() for x in (off, gone, haze)]
-    tolerant = [reconstruction(x, truth, tolerance=1).item() for x in (off, gone, haze)]
-    assert plain[2] < plain[1] < plain[0]  # the plain error: a haze cheapest, the link a pixel off dearest
-    assert tolerant[0] < 1e-6 < tolerant[2] < tolerant[1] == plain[1]  # tolerant: the link, then the haze
-    assert reconstruction(truth, truth, tolerance=1).item() == 0.0
-    assert reconstruction(torch.roll(truth, 2, dims=-2), truth, tolerance=1).item() == plain[0]  # out of reach
-    # per pixel: the two directions' nearest squared colour distances, added
-    e = tolerant_error(gone, truth, 1)
-    assert e.shape == (1, 1, 1, 16, 16) and e[0, 0, 0, 8, 4].item() == 3.0 and e[0, 0, 0, 0, 0].item() == 0.0
 
 
 def test_motion_weights_favour_what_changes_and_keep_the_terms_scale() -> None:

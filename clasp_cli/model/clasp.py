@@ -150,14 +150,13 @@ class CLASP(WorldModel):
         return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
-        """The weighted (and tolerant) reconstruction term and the plain one, for target frames
+        """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
         (B, N, 3, S, S) predicted from `source` (their previous true frames, same shape)."""
-        plain, cfg = reconstruction(x_hat, target), self.cfg
-        if not cfg.motion_weight and not cfg.tolerance:
+        plain = reconstruction(x_hat, target)
+        if not self.cfg.motion_weight:
             return plain, plain
-        kinds = self.kind_colours if cfg.kind_weights else None
-        w = motion_weights(target, source, cfg.motion_weight, kinds) if cfg.motion_weight else None
-        return reconstruction(x_hat, target, w, cfg.tolerance), plain
+        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
+        return reconstruction(x_hat, target, w), plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings

@@ -123,9 +123,6 @@ class ModelConfig:
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
     motion_weight: float = 0.0
-    # px a predicted colour may be from where the frame has it and cost nothing (motion.tolerant_error):
-    # a thin link drawn a pixel off then costs less than one left out. 0: the plain squared error.
-    tolerance: int = 0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -221,7 +218,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "tolerance"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
@@ -256,6 +253,7 @@ _REMOVED = {
     "posterior_history": False,
     "carry_from_context": False,
     "mask_coherence": 0.0,
+    "tolerance": 0,
 }
 
 

@@ -7,39 +7,14 @@ from __future__ import annotations
 import torch
 
 
-def reconstruction(
-    x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None, tolerance: int = 0
-) -> torch.Tensor:
+def reconstruction(x_hat: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
     """The N(x̂, I) negative log-likelihood of frames (B, N, 3, S, S): 0.5·Σ w·(x − x̂)² over a
     frame's pixels and channels (w = 1, or per-pixel `weights` (B, N, 1, S, S) of mean 1), averaged
-    over frames (per-pixel means make the KL win and z collapse). `tolerance` px: each squared
-    error is `tolerant_error`'s instead."""
-    err = (x_hat - target).pow(2) if not tolerance else tolerant_error(x_hat, target, tolerance)
+    over frames (per-pixel means make the KL win and z collapse)."""
+    err = (x_hat - target).pow(2)
     if weights is not None:
         err = err * weights
     return 0.5 * err.flatten(2).sum(-1).mean()
-
-
-def tolerant_error(x_hat: torch.Tensor, target: torch.Tensor, px: int) -> torch.Tensor:
-    """Per pixel (…, 1, S, S) of frames (…, 3, S, S): the squared colour distance from x̂(p) to the
-    nearest target colour within `px` pixels (a square), plus that from x(p) to the nearest
-    predicted one. On a plain floor a part left out, or drawn beyond reach, costs what the plain
-    error gives it; drawn within reach, nothing. Under the plain error a thin link drawn a pixel
-    off costs twice as much as leaving it out, so a link whose place is uncertain is erased or hazed."""
-    return _nearest(x_hat, target, px) + _nearest(target, x_hat, px)
-
-
-def _nearest(a: torch.Tensor, b: torch.Tensor, px: int) -> torch.Tensor:
-    """min over shifts |dy|, |dx| ≤ px of ‖a(p) − b(p + d)‖², b's border repeated."""
-    s = a.shape[-1]
-    flat = a.reshape(-1, *a.shape[-3:])
-    padded = torch.nn.functional.pad(b.reshape(-1, *b.shape[-3:]), (px,) * 4, mode="replicate")
-    best = None
-    for dy in range(2 * px + 1):
-        for dx in range(2 * px + 1):
-            err = (flat - padded[..., dy : dy + s, dx : dx + s]).pow(2).sum(-3, keepdim=True)
-            best = err if best is None else torch.minimum(best, err)
-    return best.view(*a.shape[:-3], 1, s, s)
 
 
 # A pixel changes where some channel moves by more than this (on [0, 1]): above the noise of video
