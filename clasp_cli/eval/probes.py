@@ -162,8 +162,7 @@ def composability(model: CLASP, split: Split, n: int, method: str | None = None)
 
     def decoded(start: int, latent: torch.Tensor, indicator: float) -> np.ndarray:
         """One generator step from frame `start` with `latent`, made into a frame: (n, S, S, 3)."""
-        out = model.unroll(g[:, start : start + 1], latent[:, None], indicator)
-        return to_frames(model.render(model.condition(x[:, start : start + 1]), out)[:, 0])
+        return to_frames(model.rollout(model.condition(x[:, start : start + 1]), latent[:, None], indicator)[:, 0])
 
     method = method or detector_for(split.variant)
     lengths = split.arm_length_px()[:n]

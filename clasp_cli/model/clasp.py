@@ -226,20 +226,20 @@ class CLASP(WorldModel):
         prev: torch.Tensor,
         feats: list | None,
         state: list | None = None,
+        indicator: float = 0.0,
     ) -> torch.Tensor:
-        """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from K given frames: their
-        encodings g_cond, the frames prev (B, K, 3, S, S) and their features `feats` (the first
-        frame's skips where frames are drawn). While the given frames last the steps read them; each
-        step after reads its own previous output, or with `reencode` the frame predicted before it."""
+        """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from K given frames (encodings
+        g_cond, frames prev (B, K, 3, S, S), features `feats`: the first frame's skips where drawn): the
+        steps read those, then their own previous output, or with `reencode` the frame predicted before."""
         if not self.cfg.reencode:
-            return self.frames_from(self._unroll(g_cond, latents, state=state)[0], prev, feats)
+            return self.frames_from(self._unroll(g_cond, latents, indicator, state)[0], prev, feats)
         k = g_cond.shape[1]
-        g, state = self._unroll(g_cond, latents[:, :k], state=state)
+        g, state = self._unroll(g_cond, latents[:, :k], indicator, state)
         xs = [self.frames_from(g, prev, feats)]
         last = xs[0][:, -1]
         for t in range(k, latents.shape[1]):
             enc, last_feats = self.encoder(last)
-            g_t, state = self._unroll(enc[:, None], latents[:, t : t + 1], state=state)
+            g_t, state = self._unroll(enc[:, None], latents[:, t : t + 1], indicator, state)
             last = self._move(g_t[:, 0], last, last_feats) if self.moves else self.decode(g_t, feats)[:, 0]
             xs.append(last[:, None])
         return torch.cat(xs, dim=1)
@@ -392,8 +392,9 @@ class CLASP(WorldModel):
         return state, feats, c.last.expand(b, *c.last.shape[1:])[:, None]
 
     @torch.no_grad()
-    def rollout(self, c: Conditioning, latents: torch.Tensor) -> torch.Tensor:
+    def rollout(self, c: Conditioning, latents: torch.Tensor, indicator: float = 0.0) -> torch.Tensor:
         """The frames (B, N, 3, S, S) that latents (B, N, z_dim) make from encoded conditioning
-        (batch B, or 1 shared by all B: the planner's M rollouts)."""
-        state, feats, last = self._shared(c, latents.shape[0])
-        return self.unroll_frames(c.g[:, -1:].expand(latents.shape[0], -1, -1), latents, last, feats, state)
+        (batch B, or 1 shared by all B: the planner's M rollouts); `indicator`: see `unroll`."""
+        b = latents.shape[0]
+        state, feats, last = self._shared(c, b)
+        return self.unroll_frames(c.g[:, -1:].expand(b, -1, -1), latents, last, feats, state, indicator)
