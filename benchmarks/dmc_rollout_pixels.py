@@ -19,21 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from clasp_cli.eval.dmc_tables import open_dmc
+from clasp_cli.eval.dmc_tables import PredictionTask, open_dmc
 from clasp_cli.model.checkpoint import load_model
-from clasp_cli.model.inference import predict
 from clasp_cli.perceive.dmc import armness
 
 K, F = 5, 10
-
-
-def rollouts(model: torch.nn.Module, frames: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """The 10 predicted frames (N, 10, S, S, 3) uint8 of every clip, 25 clips a batch."""
-    out = [
-        predict(model, None, frames[i : i + 25, :K], labels[i : i + 25, K - 1 : K + F - 1], labels[i : i + 25, : K - 1])
-        for i in range(0, len(frames), 25)
-    ]
-    return np.concatenate(out)
 
 
 def pixel_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -54,13 +44,13 @@ def main() -> None:
     if not model.cfg.supervised or model.mover is None:
         raise SystemExit("a supervised checkpoint whose frames are moved or carried")
     _, clips = open_dmc(args.data, model.cfg.image_size, args.sequences)
-    truth = clips.frames[:, K : K + F]
+    task, truth = PredictionTask(clips, K, F), clips.frames[:, K : K + F]
     result = {"checkpoint": str(args.checkpoint), "data": str(args.data), "clips": len(truth)}
     preds = {}
     for rounded in (False, True):
         model.mover.rounded = rounded
         with torch.no_grad():
-            preds[rounded] = rollouts(model, clips.frames, clips.torques)
+            preds[rounded] = task.predicted(model, None)
         err = pixel_error(preds[rounded], truth)
         result["rounded" if rounded else "soft"] = {
             "mean": round(float(err.mean()), 2),

@@ -129,14 +129,19 @@ class PredictionTask:
         """The ruler read on the true frames: its own error, the floor of every row."""
         return self._row(self.clips.read(self.clips.frames[:, self.k : self.k + self.f]))
 
-    def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
-        """A model's row (maps: its MLP_lat; None for the supervised model)."""
+    def predicted(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> np.ndarray:
+        """A model's predicted frames (N, F, S, S, 3) from the clips' true torques (maps: its
+        MLP_lat; None for the supervised model)."""
         k, end, c = self.k, self.k + self.f, self.clips
         preds = []
         for lo in progress_iter(range(0, len(c.frames), batch), "predicting"):
             sl = slice(lo, lo + batch)
             preds.append(predict(model, maps, c.frames[sl, :k], c.torques[sl, k - 1 : end - 1], c.torques[sl, : k - 1]))
-        pred = np.concatenate(preds)
+        return np.concatenate(preds)
+
+    def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
+        """A model's row (maps: its MLP_lat; None for the supervised model)."""
+        pred = self.predicted(model, maps, batch)
         self.shown.append(pred[:STRIP_CLIPS])
         return self._row(self.clips.read(pred))
 

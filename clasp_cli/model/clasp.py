@@ -198,9 +198,9 @@ class CLASP(WorldModel):
 
         g_cond (B, K, g_dim) are the encoded conditioning frames, latents (B, N, z_dim) with N >= K-1.
         Step t takes the encoding of frame t-1 while it is a conditioning frame, and after that its
-        own previous output (`unroll_frames`: or the frame it predicted). The supervised model's
-        latents are action embeddings; they (and z, with latent_transform) also transform the
-        LSTM's output. Returns (B, N, g_dim)."""
+        own previous output (with `reencode`, `unroll_frames` gives it the frame it predicted). The
+        supervised model's latents are action embeddings; they (and z, with latent_transform) also
+        transform the LSTM's output. Returns (B, N, g_dim)."""
         return self._unroll(g_cond, latents, indicator)[0]
 
     def _unroll(
