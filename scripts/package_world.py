@@ -8,7 +8,8 @@ python scripts/package_world.py --world pusht|dmc|dmc-finger --data DATA --clasp
 - copies each run's last checkpoint into checkpoints/PREFIX-{clasp,baseline,supervised} (no
   optimizer; PREFIX pusht, dmc-reacher or dmc-finger), and a semi-supervised clasp run, where one is given,
   into checkpoints/PREFIX-semi; a kind given its packaged checkpoint instead of a run folder keeps
-  it, with its step and no training record (a run folder lost with its machine);
+  it, with the training record and command of its metrics.json (a run folder lost with its
+  machine; `--machine KIND=TEXT` says how it trained where that record does not);
 - fits the 100-episode maps (500 clips) of the latent checkpoints into them, and 10-
   and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
 - measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
@@ -44,6 +45,18 @@ WORLDS = {
 }
 
 
+def kept(ckpt: Path, kind: str) -> tuple[dict, str | None]:
+    """A packaged checkpoint kept as it is: its training record and command from its metrics.json
+    (its run folder may be gone with the machine that trained it)."""
+    old = json.loads((ckpt / "metrics.json").read_text()) if (ckpt / "metrics.json").is_file() else {}
+    step = json.loads((ckpt / "config.json").read_text())["step"]
+    record = {"steps": step, "train_wall_s": None, "machine": "(its run folder is not at hand)"}
+    record.update({k: old[k] for k in ("steps", "train_wall_s", "steps_per_s", "machine", "last_log") if k in old})
+    train = old.get("commands", {}).get("train")
+    model = "clasp" if kind == "semi" else kind
+    return record, train and train.replace("--model KIND", f"--model {model}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--world", choices=sorted(WORLDS), default="pusht")
@@ -58,6 +71,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50, help="servo episodes")
     ap.add_argument("--beside", default="the three runs side by side on the 2 cores (AMD EPYC)",
                     help="how the runs shared the machine")  # fmt: skip
+    ap.add_argument("--machine", action="append", default=[], metavar="KIND=TEXT",
+                    help="how a checkpoint kept as it is was trained, where its record says otherwise")  # fmt: skip
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
@@ -70,12 +85,13 @@ def main() -> None:
     prefix, labels = world["prefix"], world["labels"]
     data = str(args.data)
     beside = args.beside
-    info = {}
+    machines = dict(m.split("=", 1) for m in args.machine)
+    info, trained = {}, {}
     for kind in kinds:
         given, name = getattr(args, kind), f"{prefix}-{kind}"
         if given.resolve() == (CKPTS / name).resolve():
-            step = json.loads((given / "config.json").read_text())["step"]
-            info[kind] = {"steps": step, "train_wall_s": None, "machine": f"{beside} (its run folder is not at hand)"}
+            info[kind], trained[kind] = kept(given, kind)
+            info[kind]["machine"] = machines.get(kind, info[kind]["machine"])
             (given / "metrics.json").unlink(missing_ok=True)
             continue
         run = copy_run(given, name, args.data)
@@ -133,6 +149,7 @@ def main() -> None:
     for kind in kinds:
         name = f"{prefix}-{kind}"
         train = f"{args.command_train_semi} --model clasp" if kind == "semi" else commands["train"]
+        train = trained.get(kind) or train
         metrics = {"checkpoint": name, **info[kind], **results, "commands": {**commands, "train": train}}
         if kind in fits:
             metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
