@@ -9,7 +9,8 @@ python scripts/package_world.py --world pusht|dmc|dmc-finger --data DATA --clasp
   optimizer; PREFIX pusht, dmc-reacher or dmc-finger), and a semi-supervised clasp run, where one is given,
   into checkpoints/PREFIX-semi; a kind given its packaged checkpoint instead of a run folder keeps
   it, with the training record and command of its metrics.json (a run folder lost with its
-  machine; `--machine KIND=TEXT` says how it trained where that record does not);
+  machine; `--machine KIND=TEXT` and `--trained KIND=COMMAND` say how and by what it trained
+  where that record does not);
 - fits the 100-episode maps (500 clips) of the latent checkpoints into them, and 10-
   and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
 - measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
@@ -73,6 +74,8 @@ def main() -> None:
                     help="how the runs shared the machine")  # fmt: skip
     ap.add_argument("--machine", action="append", default=[], metavar="KIND=TEXT",
                     help="how a checkpoint kept as it is was trained, where its record says otherwise")  # fmt: skip
+    ap.add_argument("--trained", action="append", default=[], metavar="KIND=COMMAND",
+                    help="the command that trained a checkpoint kept as it is, where its record says otherwise")  # fmt: skip
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
@@ -86,12 +89,14 @@ def main() -> None:
     data = str(args.data)
     beside = args.beside
     machines = dict(m.split("=", 1) for m in args.machine)
+    commanded = dict(m.split("=", 1) for m in args.trained)
     info, trained = {}, {}
     for kind in kinds:
         given, name = getattr(args, kind), f"{prefix}-{kind}"
         if given.resolve() == (CKPTS / name).resolve():
             info[kind], trained[kind] = kept(given, kind)
             info[kind]["machine"] = machines.get(kind, info[kind]["machine"])
+            trained[kind] = commanded.get(kind, trained[kind])
             (given / "metrics.json").unlink(missing_ok=True)
             continue
         run = copy_run(given, name, args.data)
