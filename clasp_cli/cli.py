@@ -594,14 +594,6 @@ def train_cmd(
             "(Denton & Fergus) instead of its own previous output (the paper's; default).",
         ),
     ] = None,
-    residual_latent: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--residual-latent/--no-residual-latent",
-            help="supervised: a latent z beside the action, inferred from the frames in training under the "
-            "KL bottleneck and 0 when predicting, for what the action does not say (default: off).",
-        ),
-    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -691,7 +683,7 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
-               "reencode": reencode, "residual_latent": residual_latent,
+               "reencode": reencode,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,

@@ -151,25 +151,6 @@ def test_supervised_model_learns_from_actions_and_needs_them() -> None:
     assert a.shape == (2, 3, 3, 64, 64) and (a - b).abs().max() > 0  # the action changes the prediction
 
 
-def test_a_residual_latent_beside_the_action_trains_under_its_kl_and_is_zero_when_predicting() -> None:
-    torch.manual_seed(0)
-    with pytest.raises(ValueError, match="needs kind supervised"):
-        ModelConfig(**TINY, residual_latent=True).check()
-    cfg = ModelConfig(**TINY, kind="supervised", residual_latent=True, kl_free=0.5)
-    m, plain = CLASP(cfg), CLASP(ModelConfig(**TINY, kind="supervised"))
-    x, u = frames(), torch.rand(2, 4) * 40
-    loss, logs = m.loss(x, actions=u)
-    assert logs["kl_z"] > 0 and "kl_nu" not in logs
-    assert loss.item() == pytest.approx(logs["rec"].item() + max(logs["kl_z"].item(), 0.5), rel=1e-5)
-    loss.backward()
-    assert all(p.grad is not None for p in m.parameters())  # q(z) learns from the reconstruction
-    # predicting, z is the prior's mean: the same weights without q(z) predict the same frames
-    plain.load_state_dict({k: v for k, v in m.state_dict().items() if not k.startswith("posterior")})
-    m.eval(), plain.eval()
-    cond, future = m.embed_actions(u[:, :1]), m.embed_actions(u[:, 1:])
-    assert torch.equal(m.generate(x[:, :2], future, cond), plain.generate(x[:, :2], future, cond))
-
-
 def test_both_model_families_implement_the_planning_interface() -> None:
     torch.manual_seed(0)
     x = frames(1, 2)
@@ -210,6 +191,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ("carry_from_context", True),
         ("mask_coherence", 1.0),
         ("tolerance", 1),
+        ("residual_latent", True),
     ):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})

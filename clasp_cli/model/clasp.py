@@ -2,9 +2,9 @@
 
 One class for three of the four model kinds (ModelConfig.kind): `clasp`; `baseline`, Denton &
 Fergus's SVG without composition; and `supervised`, the action-conditioned model after Oh et al.
-2015 (the paper's upper bound), which replaces z by an embedding of the true action (or adds z to
-it: residual_latent). Frames are (B, T, 3, S, S) floats in [0, 1]. z_t is the latent of the
-transition from frame t-1 to frame t (index t-1 in arrays); actions u (B, T-1) are degrees."""
+2015 (the paper's upper bound), which replaces z by an embedding of the true action. Frames are
+(B, T, 3, S, S) floats in [0, 1]. z_t is the latent of the transition from frame t-1 to frame t
+(index t-1 in arrays); actions u (B, T-1) are degrees."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ class CLASP(WorldModel):
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         if cfg.supervised:
             self.action_embed = mlp([cfg.action_dim, 32, cfg.z_dim])
-        if not cfg.supervised or cfg.residual_latent:
+        else:
             self.pair_encoder = (
                 Encoder(cfg.image_size, cfg.widths, cfg.g_dim, channels=6) if cfg.posterior_frames else None
             )
@@ -250,10 +250,9 @@ class CLASP(WorldModel):
         self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor, n_cond: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """L_pred: reconstruct every frame after the first from the previous one (the conditioning
-        frames' encodings, then the generator's own outputs) and the latents z. Only the teacher-forced
-        steps' error reaches q(z) when `teacher_posterior` (every step's reaches an action's embedding).
-        Returns the weighted term and the plain one."""
-        if self.cfg.teacher_posterior and not self.cfg.supervised:
+        frames' encodings, then the generator's own outputs) and z. Only the teacher-forced steps'
+        error reaches q(z) when `teacher_posterior`. Returns the weighted term and the plain one."""
+        if self.cfg.teacher_posterior:
             z = torch.cat([z[:, :n_cond], z[:, n_cond:].detach()], dim=1)
         x_hat = self.unroll_frames(g[:, :n_cond], z, frames[:, :n_cond], skips)
         return self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
@@ -280,30 +279,31 @@ class CLASP(WorldModel):
         self, frames: torch.Tensor, n_cond: int | None = None, actions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The training objective; returns (loss, logs). The supervised model needs the actions
-        (B, T-1): its terms are the reconstruction and, with residual_latent, z's KL."""
-        cfg, g, skips = self.cfg, *self.encode(frames)
+        (B, T-1) and has only its reconstruction term."""
+        cfg = self.cfg
         n_cond = n_cond or cfg.n_cond  # training draws it per batch (random_cond)
-        if cfg.supervised and actions is None:
-            raise ValueError("the supervised model trains on action labels")
-        latents, loss, kl_z = (self.embed_actions(actions) if cfg.supervised else 0.0), 0.0, torch.zeros(())
-        if not cfg.supervised or cfg.residual_latent:  # beside an action, z says what the action does not
-            mu, logvar = self.infer(frames, g)
-            latents = latents + sample(mu, logvar, self.beta_scale)  # the warm-up opens the bottleneck
-            kl_z = kl_std_normal(mu, logvar).mean()
-            loss = cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
-        rec, plain = self.prediction_term(frames, g, skips, latents, n_cond)
-        loss = rec + loss
-        logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
+        g, skips = self.encode(frames)
         if cfg.supervised:
-            return loss, detached({**logs, "loss": loss})
+            if actions is None:
+                raise ValueError("the supervised model trains on action labels")
+            x_hat = self.unroll_frames(g[:, :n_cond], self.embed_actions(actions), frames[:, :n_cond], skips)
+            rec, plain = self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
+            logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
+            return rec, detached({**logs, "loss": rec})
+        mu, logvar = self.infer(frames, g)
+        z = sample(mu, logvar, self.beta_scale)  # the warm-up opens the bottleneck: from z = μ to a sample
+        rec, plain = self.prediction_term(frames, g, skips, z, n_cond)
+        kl_z = kl_std_normal(mu, logvar).mean()
+        loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)
+        logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
         composed = composition_targets(cfg, frames.shape[1])
         if composed:
-            rec_comp, kl_nu = self.composition_term(frames, g, skips, latents)
+            rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
             share = len(composed) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0  # of the predicted frames
             loss = loss + share * rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp, kl_nu=kl_nu)
         if cfg.semi_supervised:
-            label = self.label_term(latents, actions)
+            label = self.label_term(z, actions)
             loss = loss + cfg.label_weight * label
             logs["label"] = label
         logs["loss"] = loss

@@ -127,11 +127,6 @@ class ModelConfig:
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
     label_weight: float = 0.0
-    # supervised: a latent z, inferred from the pair in training under the KL bottleneck (beta_z,
-    # kl_free), is added to the action's embedding, and is 0 (the prior's mean) when the model
-    # predicts. What the action does not say of a step (a moving arm's velocity) is then told by z
-    # in training rather than averaged over, where a thin body's averaged place is a haze.
-    residual_latent: bool = False
     forward_weight: float = 0.1  # agrawal: λ of the forward loss
     action_scale: float = 40.0  # labeled models: actions are divided by this (the data's largest |u|)
     action_dim: int = 1  # labeled models: the action's size (the reacher's angle 1, a 2-D move 2)
@@ -197,8 +192,6 @@ class ModelConfig:
             raise ValueError(f"kernel_size must be odd (a kernel centred on its pixel), got {self.kernel_size}")
         if self.rigid_carry and self.output != "carry":
             raise ValueError(f"rigid_carry is how carried frames move: it needs output carry, got {self.output!r}")
-        if self.residual_latent and not self.supervised:
-            raise ValueError("residual_latent is a latent beside the action: it needs kind supervised")
         if self.shift_votes and not self.posterior_shifts:
             raise ValueError("shift_votes is what q(z) reads of the shifts: it needs posterior_shifts")
         if self.vote_weights and not self.shift_votes:
@@ -261,6 +254,7 @@ _REMOVED = {
     "carry_from_context": False,
     "mask_coherence": 0.0,
     "tolerance": 0,
+    "residual_latent": False,
 }
 
 
