@@ -594,14 +594,6 @@ def train_cmd(
             "(Denton & Fergus) instead of its own previous output (the paper's; default).",
         ),
     ] = None,
-    coords: Annotated[
-        Optional[bool],
-        typer.Option(
-            "--coords/--no-coords",
-            help="Every convolution of the encoder and decoder also reads each pixel's column and row "
-            "(CoordConv), so that a thin body is drawn where its place says (default: off).",
-        ),
-    ] = None,
     round_masks: Annotated[
         Optional[bool],
         typer.Option(
@@ -691,7 +683,7 @@ def train_cmd(
         data, out, mcfg, tcfg, device=device, resume=resume, preset_name=preset, lr_override=lr if resume else None,
         dataset=dataset, steps_override=steps if resume else None, camera=camera, labels=labels,
         given={"skips": skips, "output": output, "round_masks": round_masks, "rigid_carry": rigid_carry,
-               "reencode": reencode, "coords": coords,
+               "reencode": reencode,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,

@@ -18,7 +18,7 @@ from clasp_cli.model.motion import (
     shift_costs,
     shift_votes,
 )
-from clasp_cli.model.networks import Decoder, Encoder, GaussianMLP, PixelMover, kl_std_normal, with_coords
+from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -192,6 +192,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ("mask_coherence", 1.0),
         ("tolerance", 1),
         ("residual_latent", True),
+        ("coords", True),
     ):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})
@@ -227,36 +228,6 @@ def test_rollouts_from_a_shared_conditioning_equal_the_full_unroll(kind: str, ou
         last, keep = m.imagine(c, latents)
         torch.testing.assert_close(last, made[:, -1], rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(keep(1), made[1], rtol=1e-5, atol=1e-5)
-
-
-def test_coords_tell_each_convolution_where_a_pixel_is() -> None:
-    x = torch.zeros(2, 5, 3, 4)
-    c = with_coords(x)
-    assert c.shape == (2, 7, 3, 4) and torch.equal(c[:, :5], x)
-    torch.testing.assert_close(c[0, 5, 0], torch.tensor([-1.0, -1 / 3, 1 / 3, 1.0]))  # columns, left to right
-    torch.testing.assert_close(c[0, 6, :, 0], torch.tensor([-1.0, 0.0, 1.0]))  # rows, top to bottom
-    # A decoder without them draws a map that is alike everywhere; with them it can
-    # draw a place: given one g, the last layer's response to the column channel is a left-right ramp.
-    torch.manual_seed(0)
-    for coords in (False, True):
-        dec = Decoder(64, (4, 8, 8, 16), 16, skips=False, coords=coords).eval()
-        last = dec.ups[-1][0]
-        with torch.no_grad():
-            for p in dec.parameters():
-                p.zero_()
-            if coords:
-                last.weight[-2] = 1.0  # the column channel
-        out = dec(torch.randn(1, 16))
-        assert out.shape == (1, 3, 64, 64)
-        left, right = out[0, 0, :, :8].mean(), out[0, 0, :, -8:].mean()
-        assert (right > left + 0.1) if coords else torch.allclose(left, right)
-    enc = Encoder(64, (4, 8, 8, 16), 16, coords=True)
-    assert enc.stages[0][0].in_channels == 5 and enc.stages[1][0].in_channels == 4 + 2
-    m = CLASP(ModelConfig(**TINY, kind="supervised", action_dim=2, coords=True))
-    assert ModelConfig.from_dict(m.cfg.to_dict()).coords
-    loss, _ = m.loss(frames(2, 5), actions=torch.randn(2, 4, 2))
-    loss.backward()
-    assert torch.isfinite(loss) and m.decoder.ups[-1][0].weight.grad[-2:].abs().sum() > 0
 
 
 @pytest.mark.parametrize("reencode", [False, True])

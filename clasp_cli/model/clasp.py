@@ -54,7 +54,7 @@ class CLASP(WorldModel):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim, coords=cfg.coords)
+        self.encoder = Encoder(cfg.image_size, cfg.widths, cfg.g_dim)
         # Moved frames: the decoder reads the previous frame's features (skips) to place its masks.
         self.moves = cfg.output != "draw"
         self.mover = (
@@ -74,7 +74,7 @@ class CLASP(WorldModel):
         if cfg.colour_kinds:  # their colours (kind_colours, RGB 0..255) are fitted on the training frames
             self.register_buffer("kind_colours", torch.tensor(cfg.kind_colours).view(-1, 3) / 255.0, persistent=False)
         mask_bias = self.mover.mask_bias if self.mover is not None else ()
-        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias, cfg.coords)
+        self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
         if cfg.transforms:
             self.transform = ActionTransform(cfg.g_dim, cfg.z_dim, cfg.factors)
         if cfg.supervised:

@@ -70,10 +70,6 @@ class ModelConfig:
     # kernels that carry the agent in one product, not through two LSTM layers (docs/pusht.md).
     latent_transform: bool = False
     skips: bool = False  # decoder skip connections from the first frame (static textured scenes)
-    # Every convolution of the encoder and decoder also reads each pixel's column and row (CoordConv,
-    # Liu et al. 2018): a transposed convolution draws what is around a pixel alike wherever it is,
-    # so a thin link's place must otherwise be built up in its channels from the 4×4 map on.
-    coords: bool = False
     # How a predicted frame is made. draw: decoded from the generator's state alone (SVG). move: the
     # previous frame's pixels moved by `move_kernels` kernels of `kernel_size` px and composited by
     # masks that the decoder places from that frame's features (CDNA), so that a small agent moves
@@ -259,6 +255,7 @@ _REMOVED = {
     "mask_coherence": 0.0,
     "tolerance": 0,
     "residual_latent": False,
+    "coords": False,
 }
 
 

@@ -35,7 +35,6 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "round_masks": undrawn or model_cfg.round_masks,
         "rigid_carry": model_cfg.rigid_carry,
         "reencode": model_cfg.reencode,
-        "coords": model_cfg.coords,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,

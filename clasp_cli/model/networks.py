@@ -16,15 +16,12 @@ class Encoder(nn.Module):
     """CNN_e: image (B, channels, S, S) → g (B, g_dim) in (-1, 1), plus per-resolution features for
     skips. `channels` 6: a pair of frames stacked, for a posterior that reads them (ModelConfig)."""
 
-    def __init__(
-        self, image_size: int, widths: tuple[int, ...], g_dim: int, channels: int = 3, coords: bool = False
-    ) -> None:
+    def __init__(self, image_size: int, widths: tuple[int, ...], g_dim: int, channels: int = 3) -> None:
         super().__init__()
         base = base_size(image_size, widths)
-        self.coords = coords
         layers, c_in = [], channels
         for i, w in enumerate(widths):
-            block = [nn.Conv2d(c_in + 2 * coords, w, 4, 2, 1, bias=i == 0)]
+            block = [nn.Conv2d(c_in, w, 4, 2, 1, bias=i == 0)]
             if i > 0:
                 block.append(nn.BatchNorm2d(w))
             block.append(nn.LeakyReLU(LEAK, inplace=True))
@@ -36,39 +33,23 @@ class Encoder(nn.Module):
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         feats = []
         for stage in self.stages:
-            x = stage(with_coords(x) if self.coords else x)
+            x = stage(x)
             feats.append(x)
         return self.out(x).flatten(1), feats
-
-
-def with_coords(x: torch.Tensor) -> torch.Tensor:
-    """x (B, C, H, W) with two more channels, each pixel's column and row in [-1, 1] (CoordConv, Liu
-    et al. 2018): a convolution sees what is where, not only what is around it."""
-    b, _, h, w = x.shape
-    rows = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-    cols = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-    return torch.cat([x, cols, rows], dim=1)
 
 
 class Decoder(nn.Module):
     """CNN_d: g (B, g_dim) → image (B, 3, S, S) in [0, 1]; optional skips from an encoded frame.
 
     `mask_bias` adds one mask logit per value as channels after the image (B, 3 + masks, S, S),
-    each starting at that value: the pixel mover composites with them. `coords`: every upsampling
-    reads each pixel's place too (with_coords)."""
+    each starting at that value: the pixel mover composites with them."""
 
     def __init__(
-        self,
-        image_size: int,
-        widths: tuple[int, ...],
-        g_dim: int,
-        skips: bool,
-        mask_bias: tuple[float, ...] = (),
-        coords: bool = False,
+        self, image_size: int, widths: tuple[int, ...], g_dim: int, skips: bool, mask_bias: tuple[float, ...] = ()
     ) -> None:
         super().__init__()
         base = base_size(image_size, widths)
-        self.skips, self.coords = skips, coords
+        self.skips = skips
         masks = len(mask_bias)
         rev = list(reversed(widths))
         self.inp = nn.Sequential(
@@ -78,7 +59,7 @@ class Decoder(nn.Module):
         )
         ups = []
         for i, w in enumerate(rev):
-            c_in = w * (2 if skips else 1) + 2 * coords
+            c_in = w * (2 if skips else 1)
             if i + 1 < len(rev):
                 ups.append(
                     nn.Sequential(
@@ -98,7 +79,7 @@ class Decoder(nn.Module):
         for i, up in enumerate(self.ups):
             if self.skips:
                 x = torch.cat([x, skip_feats[-1 - i]], dim=1)
-            x = up(with_coords(x) if self.coords else x)
+            x = up(x)
         if x.shape[1] == 3:
             return x.sigmoid()
         return torch.cat([x[:, :3].sigmoid(), x[:, 3:]], dim=1)
