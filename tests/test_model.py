@@ -9,6 +9,7 @@ from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import (
     KIND_PRESENT,
+    KIND_SMALL,
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
@@ -665,7 +666,7 @@ def test_transport_costs_a_thin_bar_by_how_far_it_is_drawn_and_a_haze_more() -> 
         return f[None, None]
 
     colours, truth = torch.stack([floor, blue]), bar(12)
-    present = 24 / (24 + KIND_PRESENT)
+    present = 24 / (24 + KIND_PRESENT) * KIND_SMALL / (24 + KIND_SMALL)
     assert kind_transport(truth, truth, colours) < 0.05
     for d in (1, 2, 3):
         assert kind_transport(bar(12 + d), truth, colours) == pytest.approx(present * d, rel=0.1)

@@ -155,6 +155,7 @@ def shift_votes(
 KIND_WIDTH = 1 / 3
 KIND_UNIT = 4.0  # px: q(z) reads a kind's move in these, a PushT step (3.4 px at 64 px) near 1
 KIND_PRESENT = 4.0  # px of a kind in both frames at which its move counts half
+KIND_SMALL = 64.0  # px of a kind at which kind_transport counts it half: 1/64 of a 64-px frame
 
 
 def colour_distances(x: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
@@ -232,9 +233,10 @@ def kind_transport(x_hat: torch.Tensor, target: torch.Tensor, colours: torch.Ten
     """How far each colour kind of predicted frames (B, N, 3, S, S) is from where it is in the
     target frames, in px a frame: per kind the 2-Wasserstein distance between the Gaussians of its
     pixels' places (centre and covariance, `kind_shapes`) plus |√mass − √mass'|, counted by the
-    kind's presence in the target (half at KIND_PRESENT px), summed over kinds, averaged over
-    frames. In px, not px²: a frame far off in training's first steps costs tens of px a kind, not
-    thousands, and does not drown the reconstruction.
+    kind's presence in the target (half at KIND_PRESENT px) and by its smallness there (half at
+    KIND_SMALL px: the floor and what is large are the reconstruction's to draw), summed over kinds,
+    averaged over frames. In px, not px²: a frame far off in training's first steps costs tens of
+    px a kind, not thousands.
 
     A thin link whose place is uncertain is cheapest, to a pixel loss, left out or drawn as a faint
     haze; here a haze costs its spread and its missing mass, and a link drawn off its place costs the
@@ -250,5 +252,5 @@ def kind_transport(x_hat: torch.Tensor, target: torch.Tensor, colours: torch.Ten
     root = (cross + 2 * (det(v1) * det(v2) + 1e-8).sqrt()).clamp(min=1e-8).sqrt()
     w2 = (c1 - c2).pow(2).sum(-1) + v1[..., 0] + v1[..., 1] + v2[..., 0] + v2[..., 1] - 2 * root
     masses = ((m1 + 1e-6).sqrt() - (m2 + 1e-6).sqrt()).abs()
-    present = m2 / (m2 + KIND_PRESENT)
+    present = m2 / (m2 + KIND_PRESENT) * KIND_SMALL / (m2 + KIND_SMALL)
     return (((w2.clamp(min=0) + 1e-6).sqrt() + masses) * present).sum(-1).mean()
