@@ -119,7 +119,6 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
-    "transport_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -611,15 +610,6 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
-    transport_weight: Annotated[
-        Optional[float],
-        typer.Option(
-            metavar="C",
-            help="With --colour-kinds: adds C times how far each colour kind of a predicted frame is from its place "
-            "in the true frame (px: the 2-Wasserstein distance of its pixels' spreads), so that a thin part "
-            "drawn near its place costs less than one left out (default: 0, off).",
-        ),
-    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -699,8 +689,7 @@ def train_cmd(
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,
-               "colour_kinds": colour_kinds, "kind_weights": kind_weights,
-               "transport_weight": transport_weight},  # fmt: skip
+               "colour_kinds": colour_kinds, "kind_weights": kind_weights},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

@@ -8,14 +8,11 @@ from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import (
-    KIND_PRESENT,
-    KIND_SMALL,
     SHIFT_TEMPERATURE,
     VOTE_TIE,
     changed_pixels,
     colour_kinds,
     kind_moves,
-    kind_transport,
     motion_weights,
     reconstruction,
     shift_costs,
@@ -196,6 +193,7 @@ def test_older_configs_are_read_and_removed_experiments_refused() -> None:
         ("tolerance", 1),
         ("residual_latent", True),
         ("coords", True),
+        ("transport_weight", 5.0),
     ):
         with pytest.raises(ValueError, match=name):
             ModelConfig.from_dict({name: on})
@@ -651,36 +649,6 @@ def test_kind_weights_give_a_small_disc_what_a_larger_body_gets() -> None:
     assert shared[0, 0, 0][on_disc].mean() > 3 * shared[0, 0, 0][on_block].mean()
     torch.testing.assert_close(shared[changed].sum(), plain[changed].sum(), rtol=1e-4, atol=0)
     torch.testing.assert_close(motion_weights(source, source, 10.0, colours), torch.ones_like(plain))
-
-
-def test_transport_costs_a_thin_bar_by_how_far_it_is_drawn_and_a_haze_more() -> None:
-    """A 2-px bar on a floor: drawn where it is it costs nothing, drawn d px off about d (its
-    presence's share of it), and the haze of its possible places, which the plain reconstruction
-    prefers to the bar drawn a pixel off, costs more than the bar drawn 3 px off; the gradient
-    reaches the frames, and the term needs colour kinds."""
-    floor, blue = torch.tensor([0.9, 0.9, 0.9]), torch.tensor([0.1, 0.2, 0.8])
-
-    def bar(x: int) -> torch.Tensor:
-        f = floor[:, None, None].repeat(1, 32, 32)
-        f[:, 10:22, x : x + 2] = blue[:, None, None]
-        return f[None, None]
-
-    colours, truth = torch.stack([floor, blue]), bar(12)
-    present = 24 / (24 + KIND_PRESENT) * KIND_SMALL / (24 + KIND_SMALL)
-    assert kind_transport(truth, truth, colours) < 0.05
-    for d in (1, 2, 3):
-        assert kind_transport(bar(12 + d), truth, colours) == pytest.approx(present * d, rel=0.1)
-    haze = torch.cat([bar(12 + d) for d in range(-3, 4)]).mean(0, keepdim=True).requires_grad_()
-    assert reconstruction(haze, truth) < reconstruction(bar(13), truth)
-    cost = kind_transport(haze, truth, colours)
-    assert cost > 1.5 * kind_transport(bar(15), truth, colours)
-    cost.backward()
-    assert torch.isfinite(haze.grad).all() and haze.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="needs colour_kinds"):
-        ModelConfig(**TINY, transport_weight=1.0).check()
-    m = CLASP(ModelConfig(**TINY, colour_kinds=2, kind_colours=(25, 50, 200, 230, 230, 230), transport_weight=1.0))
-    _, logs = m.loss(frames())
-    assert math.isfinite(float(logs["rec"])) and float(logs["rec"]) > float(logs["rec_plain"])
 
 
 def test_a_96_px_model_makes_96_px_frames_and_other_sizes_are_refused() -> None:

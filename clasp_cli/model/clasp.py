@@ -14,7 +14,6 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from clasp_cli.model import motion
 from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
@@ -31,8 +30,9 @@ from clasp_cli.model.networks import (
     sample,
 )
 
-# The vote weights' logits are the weigher's output times this: at 1, Adam (about lr a step) moved a
-# weight by under 10% in 250 steps on PushT (agent 1.14, others 1.08); it must fall by e^-4 in a few hundred.
+# The vote weights' logits are the weigher's output times this. Adam moves a parameter by about the
+# learning rate a step, so at 1 a weight changed by under 10% in 250 steps on PushT (the agent's
+# pixels 1.14, the others 1.08); a weight must be able to fall by e^-4 within a few hundred.
 VOTE_WEIGHT_GAIN = 10.0
 
 
@@ -130,7 +130,8 @@ class CLASP(WorldModel):
         Drawn: each decoded from its g, `feats` the first frame's skips (or None). Moved: frame n
         moves the pixels of the frame before it, which for the first P is given, prev (B, P, 3,
         S, S) with its features `feats` (B, P, C, h, w) each (teacher forcing), and after those is
-        the frame predicted before it, encoded anew for its features."""
+        the frame predicted before it, encoded anew for its features.
+        """
         if not self.moves:
             return self.decode(g, feats)
         b, n = g.shape[:2]
@@ -149,14 +150,13 @@ class CLASP(WorldModel):
         return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
-        """The weighted reconstruction (with transport) and the plain one, of targets (B, N, 3, S, S) from `source`."""
-        plain = rec = reconstruction(x_hat, target)
-        if self.cfg.motion_weight:
-            kinds = self.kind_colours if self.cfg.kind_weights else None
-            rec = reconstruction(x_hat, target, motion_weights(target, source, self.cfg.motion_weight, kinds))
-        if self.cfg.transport_weight:
-            rec = rec + self.cfg.transport_weight * motion.kind_transport(x_hat, target, self.kind_colours)
-        return rec, plain
+        """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
+        (B, N, 3, S, S) predicted from `source` (their previous true frames, same shape)."""
+        plain = reconstruction(x_hat, target)
+        if not self.cfg.motion_weight:
+            return plain, plain
+        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
+        return reconstruction(x_hat, target, w), plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings

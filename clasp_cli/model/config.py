@@ -123,10 +123,6 @@ class ModelConfig:
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
     motion_weight: float = 0.0
-    # c of a term beside the reconstruction: per colour kind (needs colour_kinds), how far its pixels
-    # in each predicted frame are from where they are in the true one, in px (motion.kind_transport),
-    # so that a thin part drawn near its place costs less than one left out as a haze. 0: off.
-    transport_weight: float = 0.0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -202,8 +198,6 @@ class ModelConfig:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
-        if self.transport_weight and not self.colour_kinds:
-            raise ValueError("transport_weight measures where each colour kind is drawn: it needs colour_kinds")
         if self.kind_weights and not self.colour_kinds:
             raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
         colours = self.kind_colours
@@ -262,6 +256,7 @@ _REMOVED = {
     "tolerance": 0,
     "residual_latent": False,
     "coords": False,
+    "transport_weight": 0.0,
 }
 
 

@@ -36,7 +36,6 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "rigid_carry": model_cfg.rigid_carry,
         "reencode": model_cfg.reencode,
         "motion_weight": UNDRAWN_MOTION_WEIGHT if undrawn else model_cfg.motion_weight,
-        "transport_weight": model_cfg.transport_weight,  # off for every kind: it needs colour kinds
         "posterior_frames": model_cfg.posterior_frames,
         "posterior_shifts": latent or model_cfg.posterior_shifts,
         "shift_votes": model_cfg.shift_votes,

@@ -155,7 +155,6 @@ def shift_votes(
 KIND_WIDTH = 1 / 3
 KIND_UNIT = 4.0  # px: q(z) reads a kind's move in these, a PushT step (3.4 px at 64 px) near 1
 KIND_PRESENT = 4.0  # px of a kind in both frames at which its move counts half
-KIND_SMALL = 64.0  # px of a kind at which kind_transport counts it half: 1/64 of a 64-px frame
 
 
 def colour_distances(x: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
@@ -189,31 +188,6 @@ def colour_kinds(frames: torch.Tensor, k: int, samples: int = 50_000) -> torch.T
     return centres
 
 
-def kind_shapes(frames: torch.Tensor, colours: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Each colour kind's mass (..., K) in px, centre (..., K, 2) as (x, y) in px and covariance
-    (..., K, 3) as (xx, yy, xy) in px², in frames (..., 3, S, S) on [0, 1]; `colours` (K, 3) in
-    [0, 1], from `colour_kinds`. Differentiable in the frames."""
-    lead, s = frames.shape[:-3], frames.shape[-1]
-    colours = colours.to(frames.device, torch.float32)
-    others = torch.cdist(colours, colours) + torch.eye(len(colours), device=frames.device) * 1e9
-    sigma = KIND_WIDTH * others.amin(1).clamp(1e-3, 1.0)  # (K,); one kind alone: as if another were 1 away
-    d2 = colour_distances(frames.float().reshape(-1, 3, s * s), colours)  # (N, K, S²)
-    near = torch.exp(-d2 / (2 * sigma[None, :, None] ** 2))
-    # and in proportion to how much nearer it is to this kind than to the others: a floor of
-    # thousands of pixels, faintly near every kind, would otherwise pull each kind's centre to it
-    member = near * near / near.sum(1, keepdim=True).clamp(min=1e-6)
-    grid = torch.arange(s, device=frames.device, dtype=torch.float32)
-    xy = torch.stack([grid.repeat(s), grid.repeat_interleave(s)], -1)  # (S², 2), row-major: x fastest
-    mass = member.sum(-1)  # (N, K)
-    share = member / mass.clamp(min=1e-6)[..., None]
-    centre = share @ xy  # (N, K, 2)
-    second = share @ torch.stack([xy[:, 0] ** 2, xy[:, 1] ** 2, xy[:, 0] * xy[:, 1]], -1)
-    cx, cy = centre[..., 0], centre[..., 1]
-    cov = second - torch.stack([cx * cx, cy * cy, cx * cy], -1)
-    k = len(colours)
-    return mass.view(*lead, k), centre.view(*lead, k, 2), cov.view(*lead, k, 3)
-
-
 def kind_moves(frames: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
     """How far the centre of each colour kind moved between consecutive frames (B, T, 3, S, S):
     (B, T-1, 3K), per kind (Δx, Δy) in KIND_UNIT px times its presence, and the presence, a share
@@ -222,35 +196,21 @@ def kind_moves(frames: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
 
     The centre of a body's colour moves with the body to a fraction of a pixel where it is the only
     one of that colour, which whole-pixel shifts and codec noise do not allow (docs/experiments.md)."""
-    mass, centre, _ = kind_shapes(frames, colours)
+    b, t, _, s, _ = frames.shape
+    colours = colours.to(frames.device, torch.float32)
+    others = torch.cdist(colours, colours) + torch.eye(len(colours), device=frames.device) * 1e9
+    sigma = KIND_WIDTH * others.amin(1).clamp(1e-3, 1.0)  # (K,); one kind alone: as if another were 1 away
+    d2 = colour_distances(frames.float().flatten(0, 1).flatten(2), colours)  # (BT, K, S²)
+    near = torch.exp(-d2 / (2 * sigma[None, :, None] ** 2))
+    # and in proportion to how much nearer it is to this kind than to the others: a floor of
+    # thousands of pixels, faintly near every kind, would otherwise pull each kind's centre to it
+    member = near * near / near.sum(1, keepdim=True).clamp(min=1e-6)
+    grid = torch.arange(s, device=frames.device, dtype=torch.float32)
+    xs, ys = grid.repeat(s), grid.repeat_interleave(s)  # row-major: x varies fastest
+    mass = member.sum(-1)  # (BT, K)
+    centre = torch.stack([member @ xs, member @ ys], -1) / mass.clamp(min=1e-6)[..., None]  # (BT, K, 2)
+    mass, centre = mass.view(b, t, -1), centre.view(b, t, -1, 2)
     least = torch.minimum(mass[:, 1:], mass[:, :-1])
     present = least / (least + KIND_PRESENT)
     move = (centre[:, 1:] - centre[:, :-1]) / KIND_UNIT * present[..., None]
     return torch.cat([move, present[..., None]], -1).flatten(2)
-
-
-def kind_transport(x_hat: torch.Tensor, target: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
-    """How far each colour kind of predicted frames (B, N, 3, S, S) is from where it is in the
-    target frames, in px a frame: per kind the 2-Wasserstein distance between the Gaussians of its
-    pixels' places (centre and covariance, `kind_shapes`) plus |√mass − √mass'|, counted by the
-    kind's presence in the target (half at KIND_PRESENT px) and by its smallness there (half at
-    KIND_SMALL px: the floor and what is large are the reconstruction's to draw), summed over kinds,
-    averaged over frames. In px, not px²: a frame far off in training's first steps costs tens of
-    px a kind, not thousands.
-
-    A thin link whose place is uncertain is cheapest, to a pixel loss, left out or drawn as a faint
-    haze; here a haze costs its spread and its missing mass, and a link drawn off its place costs the
-    distance it must move, so drawing it whole near its place is the cheaper answer."""
-    m1, c1, v1 = kind_shapes(x_hat, colours)
-    m2, c2, v2 = kind_shapes(target, colours)
-
-    def det(v: torch.Tensor) -> torch.Tensor:
-        return (v[..., 0] * v[..., 1] - v[..., 2] ** 2).clamp(min=0)
-
-    # For 2×2 covariances: tr((C2^½ C1 C2^½)^½) = √(tr(C1 C2) + 2√(det C1 · det C2)).
-    cross = v1[..., 0] * v2[..., 0] + v1[..., 1] * v2[..., 1] + 2 * v1[..., 2] * v2[..., 2]
-    root = (cross + 2 * (det(v1) * det(v2) + 1e-8).sqrt()).clamp(min=1e-8).sqrt()
-    w2 = (c1 - c2).pow(2).sum(-1) + v1[..., 0] + v1[..., 1] + v2[..., 0] + v2[..., 1] - 2 * root
-    masses = ((m1 + 1e-6).sqrt() - (m2 + 1e-6).sqrt()).abs()
-    present = m2 / (m2 + KIND_PRESENT) * KIND_SMALL / (m2 + KIND_SMALL)
-    return (((w2.clamp(min=0) + 1e-6).sqrt() + masses) * present).sum(-1).mean()
