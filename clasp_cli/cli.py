@@ -119,6 +119,7 @@ LIMITS: dict[str, Limit] = {
     "comp_len": Limit(2, 1000),
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
+    "adversarial_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -610,6 +611,15 @@ def train_cmd(
             "default: by data kind, see docs/model.md).",
         ),
     ] = None,
+    adversarial_weight: Annotated[
+        Optional[float],
+        typer.Option(
+            metavar="C",
+            help="Adds C times an adversarial term: a small critic learns to tell predicted next frames from "
+            "true ones, and the model to fool it, so that what it is unsure of is not drawn as a haze "
+            "(default: 0, off).",
+        ),
+    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -656,7 +666,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim,
+            z_dim=z_dim, adversarial_weight=adversarial_weight,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

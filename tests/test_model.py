@@ -3,6 +3,7 @@ import math
 import pytest
 import torch
 
+from clasp_cli.model.adversary import PatchCritic, frozen
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
@@ -649,6 +650,27 @@ def test_kind_weights_give_a_small_disc_what_a_larger_body_gets() -> None:
     assert shared[0, 0, 0][on_disc].mean() > 3 * shared[0, 0, 0][on_block].mean()
     torch.testing.assert_close(shared[changed].sum(), plain[changed].sum(), rtol=1e-4, atol=0)
     torch.testing.assert_close(motion_weights(source, source, 10.0, colours), torch.ones_like(plain))
+
+
+def test_the_adversary_trains_each_player_on_its_own_term() -> None:
+    """The critic gives a logit a patch; frozen, it passes the gradient to the frames and takes
+    none itself, and is whole again after; in the supervised model's loss both the critic and the
+    decoder are trained by the one loss, and a model without the weight has no critic."""
+    critic = PatchCritic()
+    fake, before = torch.rand(2, 3, 64, 64, requires_grad=True), torch.rand(2, 3, 64, 64)
+    assert critic(fake, before).shape == (2, 1, 8, 8)
+    with frozen(critic):
+        critic(fake, before).sum().backward()
+    assert fake.grad.abs().sum() > 0 and all(p.grad is None for p in critic.parameters())
+    assert all(isinstance(p, torch.nn.Parameter) for p in critic.parameters())
+    cfg = dict(TINY, kind="supervised", action_dim=1)
+    assert CLASP(ModelConfig(**cfg)).critic is None
+    m = CLASP(ModelConfig(**cfg, adversarial_weight=10.0))
+    loss, logs = m.loss(frames(), actions=torch.randn(2, 4))
+    assert float(logs["rec"]) > float(logs["rec_plain"])
+    loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in m.critic.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.decoder.parameters())
 
 
 def test_a_96_px_model_makes_96_px_frames_and_other_sizes_are_refused() -> None:

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from clasp_cli.model.adversary import PatchCritic, adversarial_term
 from clasp_cli.model.composition import compose, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
@@ -30,9 +31,8 @@ from clasp_cli.model.networks import (
     sample,
 )
 
-# The vote weights' logits are the weigher's output times this. Adam moves a parameter by about the
-# learning rate a step, so at 1 a weight changed by under 10% in 250 steps on PushT (the agent's
-# pixels 1.14, the others 1.08); a weight must be able to fall by e^-4 within a few hundred.
+# The vote weights' logits are the weigher's output times this: at 1, Adam (about lr a step) moved a
+# weight by under 10% in 250 steps on PushT (agent 1.14, others 1.08); it must fall by e^-4 in a few hundred.
 VOTE_WEIGHT_GAIN = 10.0
 
 
@@ -73,6 +73,7 @@ class CLASP(WorldModel):
         )
         if cfg.colour_kinds:  # their colours (kind_colours, RGB 0..255) are fitted on the training frames
             self.register_buffer("kind_colours", torch.tensor(cfg.kind_colours).view(-1, 3) / 255.0, persistent=False)
+        self.critic = PatchCritic() if cfg.adversarial_weight else None  # model/adversary.py
         mask_bias = self.mover.mask_bias if self.mover is not None else ()
         self.decoder = Decoder(cfg.image_size, cfg.widths, cfg.g_dim, cfg.skips or self.moves, mask_bias)
         if cfg.transforms:
@@ -130,8 +131,7 @@ class CLASP(WorldModel):
         Drawn: each decoded from its g, `feats` the first frame's skips (or None). Moved: frame n
         moves the pixels of the frame before it, which for the first P is given, prev (B, P, 3,
         S, S) with its features `feats` (B, P, C, h, w) each (teacher forcing), and after those is
-        the frame predicted before it, encoded anew for its features.
-        """
+        the frame predicted before it, encoded anew for its features."""
         if not self.moves:
             return self.decode(g, feats)
         b, n = g.shape[:2]
@@ -150,13 +150,14 @@ class CLASP(WorldModel):
         return self.mover(self.decoder(g, feats), g, prev)
 
     def reconstruction(self, x_hat: torch.Tensor, target: torch.Tensor, source: torch.Tensor) -> tuple:
-        """The weighted reconstruction term and the plain one (`reconstruction`), for target frames
-        (B, N, 3, S, S) predicted from `source` (their previous true frames, same shape)."""
-        plain = reconstruction(x_hat, target)
-        if not self.cfg.motion_weight:
-            return plain, plain
-        w = motion_weights(target, source, self.cfg.motion_weight, self.kind_colours if self.cfg.kind_weights else None)
-        return reconstruction(x_hat, target, w), plain
+        """The weighted term (and the adversary's) and the plain one, of targets (B, N, 3, S, S) from `source`."""
+        plain = rec = reconstruction(x_hat, target)
+        if self.cfg.motion_weight:
+            kinds = self.kind_colours if self.cfg.kind_weights else None
+            rec = reconstruction(x_hat, target, motion_weights(target, source, self.cfg.motion_weight, kinds))
+        if self.critic is not None:
+            rec = rec + adversarial_term(self.critic, self.cfg.adversarial_weight, x_hat, target, source)
+        return rec, plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z_t | x_t, x_{t-1}) for every consecutive pair of frames (B, T, 3, S, S), whose encodings
@@ -336,8 +337,7 @@ class CLASP(WorldModel):
 
         Latents of the transitions between conditioning frames are `cond_latents` (B, K-1, z_dim)
         or, by default, the posterior means; `latents` (B, N, z_dim) drive the N frames after the
-        last conditioning frame. Returns the N predicted frames (B, N, 3, S, S).
-        """
+        last conditioning frame. Returns the N predicted frames (B, N, 3, S, S)."""
         return self.rollout(self.condition(cond, cond_latents), latents)
 
     @torch.no_grad()

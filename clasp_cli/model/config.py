@@ -123,6 +123,10 @@ class ModelConfig:
     # frame it is predicted from (1 + λ there, 1 elsewhere, normalised to mean 1 so that β_z keeps
     # its meaning in nats). 0: every pixel weighs the same.
     motion_weight: float = 0.0
+    # c of an adversarial term beside the reconstruction (model/adversary.py, after SAVP): a patch
+    # critic tells predicted next frames from true ones, and the generator is asked to fool it,
+    # so that a part whose place is uncertain is not drawn as a haze or left out. 0: off.
+    adversarial_weight: float = 0.0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
