@@ -154,7 +154,7 @@ def main() -> None:
     for kind in kinds:
         name = f"{prefix}-{kind}"
         train = f"{args.command_train_semi} --model clasp" if kind == "semi" else commands["train"]
-        train = trained.get(kind) or train
+        train = (trained.get(kind) or train).replace("--model KIND", f"--model {kind}")
         metrics = {"checkpoint": name, **info[kind], **results, "commands": {**commands, "train": train}}
         if kind in fits:
             metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
