@@ -1,9 +1,9 @@
 """An adversarial term beside the reconstruction (after SAVP, Lee et al. 2018): a small patch
 discriminator tells true frames from predicted ones, each beside the true frame it is predicted
 from (the one before it; for CLASP's composed frame, the first), and the generator is asked to
-fool it. A pixel loss under uncertainty draws the mean of the
-possible frames, in which a thin link is a faint haze or gone; a frame without its arm, or with a
-haze in its place, is easy to tell from a true one, so the adversary does not let that pass."""
+fool it. A pixel loss under uncertainty draws the mean of the possible frames, in which a thin
+link is a faint haze or gone; a frame without its arm, or with a haze in its place, is easy to
+tell from a true one, so the adversary does not let that pass."""
 
 from __future__ import annotations
 
