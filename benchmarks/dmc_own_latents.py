@@ -24,6 +24,7 @@ from clasp_cli.eval.latent import linear_r2
 from clasp_cli.eval.pusht_tables import STRIP_CLIPS, clip_strip
 from clasp_cli.media import write_image
 from clasp_cli.model.checkpoint import load_model
+from clasp_cli.model.composition import composed_mean
 from clasp_cli.model.inference import sequence_latents, transplant
 
 COND, FUTURE = 5, 10
@@ -67,7 +68,7 @@ def composed_from_the_last(model: torch.nn.Module, frames: np.ndarray) -> dict:
     """How much of a composed latent, and of the latent of a two-step pair, the second step's z
     alone says (linear R², two folds), on clips' first three frames (N, 3, S, S, 3)."""
     z = sequence_latents(model, frames).astype(np.float64)  # (N, 2, z_dim): frames 0 → 1 and 1 → 2
-    nu = model.composer(torch.from_numpy(z.reshape(len(z), -1)).float())[0].double().numpy()
+    nu = composed_mean(getattr(model, "composer", None), torch.from_numpy(z).float()).double().numpy()
     pair = sequence_latents(model, frames[:, [0, 2]])[:, 0].astype(np.float64)  # frames 0 → 2 in one step
     return {
         "r2_composed_from_z2": round(linear_r2(z[:, 1], nu), 3),

@@ -496,6 +496,14 @@ def train_cmd(
             help="clasp: compose only the first N of frames C, 2C, … (0: all; default: 0, 1 for video clasp did not draw).",
         ),
     ] = None,
+    comp_sum: Annotated[
+        bool,
+        typer.Option(
+            "--comp-sum/--comp-mlp",
+            help="clasp: a composed latent is the sum of the latents it composes, or MLP_comp's fold of "
+            "them (the paper's; default).",
+        ),
+    ] = False,
     posterior_shifts: Annotated[
         Optional[bool],
         typer.Option(
@@ -666,7 +674,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, adversarial_weight=adversarial_weight,
+            z_dim=z_dim, adversarial_weight=adversarial_weight, comp_sum=comp_sum or None,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

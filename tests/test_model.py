@@ -5,7 +5,7 @@ import torch
 
 from clasp_cli.model.adversary import PatchCritic, frozen
 from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.composition import compose, composition_targets
+from clasp_cli.model.composition import compose, composed, composed_mean, composition_targets
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
 from clasp_cli.model.forward_inverse import ForwardInverse
 from clasp_cli.model.motion import (
@@ -54,11 +54,12 @@ def test_composition_decodes_frame_jC_from_frame_0() -> None:
     x = frames(2, 5)
     with torch.no_grad():
         g, skips = m.encode(x)
-        z = m.infer(x, g)[0]
+        q_z = m.infer(x, g)
+        z = q_z[0]
 
         def comp(frames_: torch.Tensor, g_: torch.Tensor) -> float:
             torch.manual_seed(1)
-            return m.composition_term(frames_, g_, skips, z)[0].item()
+            return m.composition_term(frames_, g_, skips, z, q_z)[0].item()
 
         base = comp(x, g)
         moved_target, moved_other = x.clone(), x.clone()
@@ -71,6 +72,25 @@ def test_composition_decodes_frame_jC_from_frame_0() -> None:
         assert comp(x, g_from) != base and comp(x, g_other) == base
         # and the ν that decodes it composes exactly the C latents before it
         assert len(compose(m.composer, z, [2, 4])) == 2 and compose(m.composer, z, [2, 4])[0][0].shape == (2, 10)
+
+
+def test_a_summed_composition_is_the_sum_of_its_latents() -> None:
+    """--comp-sum: no MLP_comp; ν_j is z_1 + … + z_jC, and q(ν_j) is the sum's of independent Gaussians."""
+    m = CLASP(ModelConfig(**TINY, comp_len=2, comp_sum=True))
+    assert not hasattr(m, "composer")
+    mu, logvar = torch.randn(3, 6, 10), torch.randn(3, 6, 10)
+    z = torch.randn(3, 6, 10)
+    nu, q = composed(None, z, (mu, logvar), [2, 4])
+    assert torch.allclose(nu[:, 1], z[:, :4].sum(1))
+    assert torch.allclose(q[0][0], mu[:, 0] + mu[:, 1])
+    assert torch.allclose(q[0][1].exp(), logvar[:, 0].exp() + logvar[:, 1].exp())
+    assert torch.allclose(composed_mean(None, mu[:, :3]), mu[:, :3].sum(1))
+    x = frames(2, 5)
+    loss, logs = m.loss(x)
+    loss.backward()  # the composed frame trains q(z) through the sum
+    assert torch.isfinite(loss) and "rec_comp" in logs
+    with pytest.raises(ValueError, match="comp_sum"):
+        ModelConfig(**TINY, kind="baseline", comp_sum=True).check()
 
 
 def test_the_loss_is_its_named_terms() -> None:

@@ -18,6 +18,7 @@ import torch
 from clasp_cli.data.dataset import Split
 from clasp_cli.eval.latent import r2
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.composition import composed_mean
 from clasp_cli.model.inference import ACTIVE_STD
 from clasp_cli.model.tensors import to_frames, to_tensor
 from clasp_cli.perceive.reacher import angle_diff, detect_angles, detector_for
@@ -154,9 +155,7 @@ def composability(model: CLASP, split: Split, n: int, method: str | None = None)
     x = to_tensor(np.asarray(split.frames[:n, : c + 1]), device)
     g = model.encode(x)[0]
     z = model.infer(x, g)[0]  # (n, C, z_dim)
-    nu = model.composer(torch.cat([z[:, 0], z[:, 1]], -1))[0]
-    for i in range(2, c):
-        nu = model.composer(torch.cat([nu, z[:, i]], -1))[0]
+    nu = composed_mean(getattr(model, "composer", None), z)
     direct = model.infer(x[:, [0, c]], g[:, [0, c]])[0][:, 0]
     rel = ((nu - direct).norm(dim=-1) / direct.norm(dim=-1).clamp_min(1e-8)).cpu().numpy()
 

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from clasp_cli.model.adversary import PatchCritic, adversarial_term
-from clasp_cli.model.composition import compose, composition_targets
+from clasp_cli.model.composition import composed, composition_targets
 from clasp_cli.model.config import ModelConfig
 from clasp_cli.model.interface import WorldModel, detached
 from clasp_cli.model.motion import changed_pixels, kind_moves, motion_weights, reconstruction, shift_costs, shift_votes
@@ -94,7 +94,7 @@ class CLASP(WorldModel):
                 nn.init.zeros_(self.vote_weigher[-1].bias)
         # +1: the indicator bit, 0 for a single-step latent z, 1 for a composed latent ν.
         self.generator = LSTMStack(cfg.g_dim + cfg.z_dim + 1, cfg.lstm_hidden, cfg.lstm_layers, cfg.g_dim)
-        if cfg.composable and not cfg.supervised:
+        if cfg.composable and not cfg.supervised and not cfg.comp_sum:
             self.composer = GaussianMLP(2 * cfg.z_dim, cfg.comp_hidden, cfg.z_dim)
         if cfg.semi_supervised:
             self.action_head = mlp([cfg.z_dim, 64, cfg.action_dim])
@@ -259,13 +259,12 @@ class CLASP(WorldModel):
         return self.reconstruction(x_hat, frames[:, 1:], frames[:, :-1])
 
     def composition_term(
-        self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor
+        self, frames: torch.Tensor, g: torch.Tensor, skips: list | None, z: torch.Tensor, q_z: tuple
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """L_comp (weighted) and the mean KL of the composed latents: frame jC decoded from frame 0
-        with ν_j."""
+        with ν_j (q_z: z's mu and logvar)."""
         targets = composition_targets(self.cfg, frames.shape[1])
-        q = compose(self.composer, z, targets)
-        nu = torch.stack([sample(mu, logvar) for mu, logvar in q], dim=1)  # (B, J, z_dim)
+        nu, q = composed(getattr(self, "composer", None), z, q_z, targets)  # ν: (B, J, z_dim)
         b, j = nu.shape[:2]
         g0 = g[:, :1].expand(-1, j, -1).flatten(0, 1)[:, None]
         flag = 1.0 if self.cfg.comp_indicator else 0.0
@@ -299,7 +298,7 @@ class CLASP(WorldModel):
         logs = {"rec": rec, "rec_plain": plain, "kl_z": kl_z, "mse_px": 2 * plain / frames[0, 0].numel()}
         composed = composition_targets(cfg, frames.shape[1])
         if composed:
-            rec_comp, kl_nu = self.composition_term(frames, g, skips, z)
+            rec_comp, kl_nu = self.composition_term(frames, g, skips, z, (mu, logvar))
             share = len(composed) / (frames.shape[1] - 1) if cfg.comp_per_frame else 1.0  # of the predicted frames
             loss = loss + share * rec_comp + cfg.beta_nu * kl_nu
             logs.update(rec_comp=rec_comp, kl_nu=kl_nu)

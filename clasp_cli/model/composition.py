@@ -23,6 +23,31 @@ def composition_targets(cfg: ModelConfig, n_frames: int) -> list[int]:
     return targets[:count] if count else targets
 
 
+def composed(
+    composer: nn.Module | None, z: torch.Tensor, q_z: tuple[torch.Tensor, torch.Tensor], targets: list[int]
+) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
+    """The composed latents ν (B, J, z_dim) of the targets, sampled, and their q (mu, logvar) for
+    KL(ν). Without a composer (cfg.comp_sum) ν_j is the sum of the sampled z_1 … z_jC, and its q that
+    of a sum of independent Gaussians; q_z is z's (mu, logvar), each (B, T-1, z_dim)."""
+    if composer is None:
+        mu, logvar = q_z
+        nu = torch.stack([z[:, :t].sum(1) for t in targets], dim=1)
+        return nu, [(mu[:, :t].sum(1), torch.logsumexp(logvar[:, :t], dim=1)) for t in targets]
+    q = compose(composer, z, targets)
+    return torch.stack([sample(mu, logvar) for mu, logvar in q], dim=1), q
+
+
+def composed_mean(composer: nn.Module | None, z: torch.Tensor) -> torch.Tensor:
+    """The mean of ν composed from all of z (B, C, z_dim), C ≥ 2, folded from the means (the
+    probes' reading of a composition): MLP_comp's, or the sum without one."""
+    if composer is None:
+        return z.sum(1)
+    nu = composer(torch.cat([z[:, 0], z[:, 1]], dim=-1))[0]
+    for i in range(2, z.shape[1]):
+        nu = composer(torch.cat([nu, z[:, i]], dim=-1))[0]
+    return nu
+
+
 def compose(composer: nn.Module, z: torch.Tensor, targets: list[int]) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """MLP_comp folded over z_1, z_2, … from the sequence start (z (B, T-1, z_dim), z_t at index
     t-1): q(ν_j) = (mu, logvar), each (B, z_dim), of the composition of the latents up to each

@@ -61,6 +61,9 @@ class ModelConfig:
     # The paper appends a bit telling the generator a latent is a composed ν (1) or a z (0). Off,
     # ν is read as a z, so a composition must live in the same space as one action.
     comp_indicator: bool = False
+    # ν_j is the sum z_1 + … + z_jC instead of MLP_comp's fold: moves made one after the other add,
+    # so a z that composes by adding says its move linearly (docs/experiments.md).
+    comp_sum: bool = False
     # The reconstructions of the autoregressive steps (after the conditioning frames) train the
     # generator but send no gradient into q(z): a pose hint in z that corrects the rollout's drift
     # then earns nothing, and z is shaped by the teacher-forced steps and composition only.
@@ -202,6 +205,8 @@ class ModelConfig:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
+        if self.comp_sum and self.kind != "clasp":
+            raise ValueError(f"comp_sum is how CLASP composes its latents: the {self.kind} model composes none")
         if self.kind_weights and not self.colour_kinds:
             raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
         colours = self.kind_colours
