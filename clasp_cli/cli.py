@@ -504,6 +504,14 @@ def train_cmd(
             "them (the paper's; default).",
         ),
     ] = False,
+    comp_latents_only: Annotated[
+        bool,
+        typer.Option(
+            "--comp-latents-only/--comp-trains-all",
+            help="clasp: the composed frame's error trains only q(z) and MLP_comp, not the generator or the "
+            "decoder (default: it trains all).",
+        ),
+    ] = False,
     posterior_shifts: Annotated[
         Optional[bool],
         typer.Option(
@@ -675,6 +683,7 @@ def train_cmd(
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
             z_dim=z_dim, adversarial_weight=adversarial_weight, comp_sum=comp_sum or None,
+            comp_latents_only=comp_latents_only or None,
         )  # fmt: skip
     except ValueError as e:
         raise ClaspError(str(e)) from None

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from clasp_cli.model.adversary import PatchCritic, frozen
+from clasp_cli.model.adversary import PatchCritic
 from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.composition import compose, composed, composed_mean, composition_targets
 from clasp_cli.model.config import ModelConfig, _upgrade, build_config
@@ -19,7 +19,7 @@ from clasp_cli.model.motion import (
     shift_costs,
     shift_votes,
 )
-from clasp_cli.model.networks import GaussianMLP, PixelMover, kl_std_normal
+from clasp_cli.model.networks import GaussianMLP, PixelMover, frozen, kl_std_normal
 
 TINY = dict(widths=(4, 8, 8, 16), g_dim=16, lstm_hidden=16, lstm_layers=1, infer_hidden=(16,), n_cond=2, n_future=3)
 
@@ -91,6 +91,25 @@ def test_a_summed_composition_is_the_sum_of_its_latents() -> None:
     assert torch.isfinite(loss) and "rec_comp" in logs
     with pytest.raises(ValueError, match="comp_sum"):
         ModelConfig(**TINY, kind="baseline", comp_sum=True).check()
+
+
+def test_a_composition_that_trains_the_latents_only() -> None:
+    """--comp-latents-only: L_comp's gradient reaches q(z) and MLP_comp, not the generator or decoder (the
+    encoder only where q(z) reads its encodings, as here)."""
+    torch.manual_seed(0)
+    x = frames(2, 5)
+    for only in (False, True):
+        m = CLASP(ModelConfig(**TINY, comp_len=2, comp_latents_only=only))
+        g, skips = m.encode(x)
+        q_z = m.infer(x, g)
+        m.composition_term(x, g, skips, q_z[0], q_z)[0].backward()
+        grads = {n: p.grad is not None and bool(p.grad.abs().sum() > 0) for n, p in m.named_parameters()}
+        assert any(v for n, v in grads.items() if n.startswith("posterior."))
+        assert any(v for n, v in grads.items() if n.startswith("composer."))
+        for part in ("generator.", "decoder."):
+            assert any(v for n, v in grads.items() if n.startswith(part)) is not only, part
+    with pytest.raises(ValueError, match="comp_latents_only"):
+        ModelConfig(**TINY, kind="baseline", comp_latents_only=True).check()
 
 
 def test_the_loss_is_its_named_terms() -> None:

@@ -7,14 +7,11 @@ tell from a true one, so the adversary does not let that pass."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from clasp_cli.model.networks import LEAK
+from clasp_cli.model.networks import LEAK, frozen
 
 
 class PatchCritic(nn.Module):
@@ -33,21 +30,6 @@ class PatchCritic(nn.Module):
 
     def forward(self, frame: torch.Tensor, before: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([frame, before], dim=1))
-
-
-@contextmanager
-def frozen(module: nn.Module) -> Iterator[None]:
-    """Within it, `module`'s parameters act as constants: the gradient flows through the module to
-    its inputs but not into its parameters. So one loss can hold both players' terms and one
-    optimizer step trains each on its own."""
-    saved = [(m, name, p) for m in module.modules() for name, p in m._parameters.items() if p is not None]
-    for m, name, p in saved:
-        m._parameters[name] = p.detach()
-    try:
-        yield
-    finally:
-        for m, name, p in saved:
-            m._parameters[name] = p
 
 
 def adversarial_term(

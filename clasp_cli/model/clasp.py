@@ -26,6 +26,7 @@ from clasp_cli.model.networks import (
     GaussianMLP,
     LSTMStack,
     PixelMover,
+    frozen,
     kl_std_normal,
     mlp,
     sample,
@@ -109,11 +110,9 @@ class CLASP(WorldModel):
         first frame's (B, C, h, w) each; where frames are moved, every frame's (B, T, C, h, w)."""
         b, t = frames.shape[:2]
         g, feats = self.encoder(frames.flatten(0, 1))
-        skips = None
-        if self.moves:
-            skips = [f.view(b, t, *f.shape[1:]) for f in feats]
-        elif self.cfg.skips:
-            skips = [f.view(b, t, *f.shape[1:])[:, 0] for f in feats]
+        skips = [f.view(b, t, *f.shape[1:]) for f in feats] if self.moves or self.cfg.skips else None
+        if skips and not self.moves:  # drawn frames take the first frame's only
+            skips = [f[:, 0] for f in skips]
         return g.view(b, t, -1), skips
 
     def decode(self, g: torch.Tensor, skip_feats: list[torch.Tensor] | None) -> torch.Tensor:
@@ -266,12 +265,14 @@ class CLASP(WorldModel):
         targets = composition_targets(self.cfg, frames.shape[1])
         nu, q = composed(getattr(self, "composer", None), z, q_z, targets)  # ν: (B, J, z_dim)
         b, j = nu.shape[:2]
+        if self.cfg.comp_latents_only:  # then only ν's path, into q(z) and MLP_comp, takes a gradient
+            g, skips = g.detach(), skips and [f.detach() for f in skips]
         g0 = g[:, :1].expand(-1, j, -1).flatten(0, 1)[:, None]
-        flag = 1.0 if self.cfg.comp_indicator else 0.0
-        g_comp = self.unroll(g0, nu.flatten(0, 1)[:, None], indicator=flag).view(b, j, -1)
-        first = frames[:, :1].expand(-1, j, -1, -1, -1)
-        feats = skips if not self.moves else [f[:, :1].expand(-1, j, *f.shape[2:]) for f in skips]
-        x_hat = self.frames_from(g_comp, first, feats)
+        with frozen(self, on=self.cfg.comp_latents_only):
+            g_comp = self.unroll(g0, nu.flatten(0, 1)[:, None], float(self.cfg.comp_indicator)).view(b, j, -1)
+            first = frames[:, :1].expand(-1, j, -1, -1, -1)
+            feats = skips if not self.moves else [f[:, :1].expand(-1, j, *f.shape[2:]) for f in skips]
+            x_hat = self.frames_from(g_comp, first, feats)
         kl_nu = torch.stack([kl_std_normal(mu, logvar).mean() for mu, logvar in q]).mean()
         return self.reconstruction(x_hat, frames[:, targets], first)[0], kl_nu
 

@@ -64,6 +64,11 @@ class ModelConfig:
     # ν_j is the sum z_1 + … + z_jC instead of MLP_comp's fold: moves made one after the other add,
     # so a z that composes by adding says its move linearly (docs/experiments.md).
     comp_sum: bool = False
+    # L_comp's error trains q(z) (and MLP_comp) only, not the generator or decoder (the encoder only
+    # where q(z) reads its encodings): a composed frame weighed as all the predicted ones made z say
+    # the move better and the prediction worse on PushT, as if what it taught the decoder cost the
+    # rollouts (docs/experiments.md).
+    comp_latents_only: bool = False
     # The reconstructions of the autoregressive steps (after the conditioning frames) train the
     # generator but send no gradient into q(z): a pose hint in z that corrects the rollout's drift
     # then earns nothing, and z is shaped by the teacher-forced steps and composition only.
@@ -205,8 +210,9 @@ class ModelConfig:
             raise ValueError("vote_weights weighs the changed pixels' votes: it needs shift_votes")
         if self.comp_len < 2:
             raise ValueError(f"comp_len must be >= 2 (a composition of at least two latents), got {self.comp_len}")
-        if self.comp_sum and self.kind != "clasp":
-            raise ValueError(f"comp_sum is how CLASP composes its latents: the {self.kind} model composes none")
+        for name in ("comp_sum", "comp_latents_only"):
+            if getattr(self, name) and self.kind != "clasp":
+                raise ValueError(f"{name} is how CLASP composes its latents: the {self.kind} model composes none")
         if self.kind_weights and not self.colour_kinds:
             raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
         colours = self.kind_colours

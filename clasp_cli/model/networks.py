@@ -3,6 +3,9 @@ the LSTM stack."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -301,3 +304,18 @@ def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 def sample(mu: torch.Tensor, logvar: torch.Tensor, noise: float | torch.Tensor = 1.0) -> torch.Tensor:
     """Reparameterised sample, its noise scaled by `noise` (0: the mean)."""
     return mu + noise * torch.randn_like(mu) * (0.5 * logvar).exp()
+
+
+@contextmanager
+def frozen(module: nn.Module, on: bool = True) -> Iterator[None]:
+    """Within it (where `on`), `module`'s parameters act as constants: the gradient flows through the
+    module to its inputs but not into its parameters. So one loss can hold terms that train
+    different parts of a model (the critic's and the generator's; L_comp's that trains z alone)."""
+    saved = [(m, name, p) for m in module.modules() for name, p in m._parameters.items() if p is not None] if on else []
+    for m, name, p in saved:
+        m._parameters[name] = p.detach()
+    try:
+        yield
+    finally:
+        for m, name, p in saved:
+            m._parameters[name] = p
