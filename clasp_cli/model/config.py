@@ -62,12 +62,13 @@ class ModelConfig:
     # ν is read as a z, so a composition must live in the same space as one action.
     comp_indicator: bool = False
     # ν_j is the sum z_1 + … + z_jC instead of MLP_comp's fold: moves made one after the other add,
-    # so a z that composes by adding says its move linearly (docs/experiments.md).
+    # and a z that is where its step ends cannot compose by passing the last latent on. Measured: no
+    # change on PushT beyond a seed's spread; reacher-easy's z stayed the pose (docs/experiments.md).
     comp_sum: bool = False
     # L_comp's error trains q(z) (and MLP_comp) only, not the generator or decoder (the encoder only
-    # where q(z) reads its encodings): a composed frame weighed as all the predicted ones made z say
-    # the move better and the prediction worse on PushT, as if what it taught the decoder cost the
-    # rollouts (docs/experiments.md).
+    # where q(z) reads its encodings). Weighed as all the predicted frames, the composed frame made
+    # PushT's z say the move better and the prediction worse; kept from the decoder, neither
+    # (docs/experiments.md).
     comp_latents_only: bool = False
     # The reconstructions of the autoregressive steps (after the conditioning frames) train the
     # generator but send no gradient into q(z): a pose hint in z that corrects the rollout's drift
