@@ -123,6 +123,7 @@ LIMITS: dict[str, Limit] = {
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
+    "posterior_kinds": Limit(0, 64),
     "threads": Limit(0, 1024),
     "eval_every": Limit(1, BIG),
     "seed": Limit(0, 2**32 - 1),
@@ -578,6 +579,15 @@ def train_cmd(
             "not draw, else 0: none).",
         ),
     ] = None,
+    posterior_kinds: Annotated[
+        Optional[int],
+        typer.Option(
+            metavar="N",
+            help="clasp, baseline: q(z) reads the moves of only the N colour kinds that move in the most "
+            "training frames (an agent moves in nearly every frame, what it pushes only when pushed; with "
+            "--no-posterior-shifts, nothing else). Default: 0, every kind.",
+        ),
+    ] = None,
     kind_weights: Annotated[
         Optional[bool],
         typer.Option(
@@ -716,7 +726,7 @@ def train_cmd(
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,
-               "colour_kinds": colour_kinds, "kind_weights": kind_weights},  # fmt: skip
+               "colour_kinds": colour_kinds, "kind_weights": kind_weights, "posterior_kinds": posterior_kinds},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

@@ -40,7 +40,7 @@ from clasp_cli.model.clasp import CLASP
 from clasp_cli.model.config import ModelConfig, TrainConfig
 from clasp_cli.model.data_defaults import data_defaults
 from clasp_cli.model.forward_inverse import ForwardInverse
-from clasp_cli.model.motion import colour_kinds
+from clasp_cli.model.motion import colour_kinds, kinds_by_motion
 from clasp_cli.model.tensors import to_tensor
 from clasp_cli.progress import progress_bar
 from clasp_cli.signals import StopSignals
@@ -149,11 +149,12 @@ KIND_CLIPS = 200
 
 def fit_colour_kinds(split: DataSplit, k: int) -> tuple[int, ...]:
     """The colours (RGB 0..255, three a kind) of k kinds of what moves in the training clips
-    (motion.colour_kinds), for ModelConfig.kind_colours."""
+    (motion.colour_kinds), the most moving first (motion.kinds_by_motion), for ModelConfig.kind_colours."""
     picked = np.unique(np.linspace(0, len(split) - 1, min(KIND_CLIPS, len(split))).round().astype(int))
     frames = to_tensor(np.stack([split.frames[i] for i in picked]))
     try:
         centres = colour_kinds(frames, k)
+        centres = centres[kinds_by_motion(frames, centres)]
     except ValueError as e:
         raise ClaspError(f"--colour-kinds {k}: {e} (--colour-kinds 0 reads no colours)") from None
     return tuple(int(c) for c in (centres * 255).round().clamp(0, 255).flatten().tolist())

@@ -14,6 +14,7 @@ from clasp_cli.model.motion import (
     changed_pixels,
     colour_kinds,
     kind_moves,
+    kinds_by_motion,
     motion_weights,
     reconstruction,
     shift_costs,
@@ -580,6 +581,25 @@ def test_colour_kinds_are_read_beside_the_shift_costs_or_alone() -> None:
     torch.testing.assert_close(again.kind_colours, torch.tensor([[50, 80, 230], [240, 240, 240]]) / 255.0)
     with pytest.raises(ValueError, match="kind_colours must be 2 RGB colours"):
         ModelConfig(**TINY, colour_kinds=2, kind_colours=(1, 2, 3)).check()
+
+
+def test_the_kind_that_moves_in_every_frame_comes_first_and_q_z_can_read_it_alone() -> None:
+    """A blue disc moves in every frame, a red block in one pair of four, the floor never: the disc's
+    kind is first, the floor's last. With posterior_kinds 1 q(z) reads that kind's three numbers
+    only; more kinds than there are is refused."""
+    blue, red = torch.tensor([0.2, 0.3, 0.9]), torch.tensor([0.9, 0.2, 0.2])
+    clip = torch.full((1, 5, 3, 48, 48), 0.85)
+    for t, (disc, block) in enumerate([(4, 20), (9, 20), (14, 26), (19, 26), (24, 26)]):
+        clip[0, t, :, 30:42, block : block + 12] = red[:, None, None]
+        clip[0, t, :, disc : disc + 4, 8:12] = blue[:, None, None]
+    kinds = torch.stack([torch.tensor([0.85, 0.85, 0.85]), red, blue])
+    assert kinds_by_motion(clip, kinds).tolist() == [2, 1, 0]
+    cfg = dict(colour_kinds=2, kind_colours=(50, 80, 230, 240, 240, 240))
+    one = CLASP(ModelConfig(**TINY, **cfg, posterior_kinds=1))
+    assert one.posterior.net[0].in_features == 3
+    assert math.isfinite(one.loss(frames())[0].item())
+    with pytest.raises(ValueError, match="posterior_kinds"):
+        ModelConfig(**TINY, **cfg, posterior_kinds=3).check()
 
 
 def test_weighted_votes_count_each_pixel_by_its_weight() -> None:

@@ -87,7 +87,7 @@ class CLASP(WorldModel):
             )
             motion = cfg.posterior_shifts or cfg.colour_kinds  # read in place of the encodings g
             reads = cfg.g_dim if cfg.posterior_frames else 0 if motion else 2 * cfg.g_dim
-            reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.colour_kinds
+            reads += (cfg.kernel_size**2 if cfg.posterior_shifts else 0) + 3 * cfg.read_kinds
             self.posterior = GaussianMLP(reads, cfg.infer_hidden, cfg.z_dim, unit=cfg.posterior_unit)
             if cfg.vote_weights:  # a pixel's weight from its colour now and before; exp(0) = 1 at first
                 self.vote_weigher = nn.Sequential(nn.Conv2d(6, 16, 1), nn.ReLU(), nn.Conv2d(16, 1, 1))
@@ -179,7 +179,7 @@ class CLASP(WorldModel):
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
         if self.cfg.colour_kinds:
-            feats.append(kind_moves(frames, self.kind_colours).to(g.dtype))
+            feats.append(kind_moves(frames, self.kind_colours)[..., : 3 * self.cfg.read_kinds].to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

@@ -124,6 +124,9 @@ class ModelConfig:
     # small agent of its own colour has its move in q(z)'s input to a fraction of a pixel. 0: none.
     colour_kinds: int = 0
     kind_colours: tuple[int, ...] = ()
+    # q(z) reads the moves of only this many of the kinds, the most moving (kind_colours' order):
+    # an agent moves in nearly every frame, what it pushes only when pushed. 0: every kind.
+    posterior_kinds: int = 0
     kind_weights: bool = False  # motion_weight's λ shared equally among the changed pixels' kinds
     # q(z)'s mean starts at its inputs' scale (variance-preserving layers), not PyTorch's default,
     # under which it varies by ~0.007 against a noise of 1, and the decoder learns to ignore it.
@@ -151,6 +154,11 @@ class ModelConfig:
     @property
     def composable(self) -> bool:
         return self.kind == "clasp"
+
+    @property
+    def read_kinds(self) -> int:
+        """How many colour kinds' moves q(z) reads."""
+        return self.posterior_kinds or self.colour_kinds
 
     @property
     def supervised(self) -> bool:
@@ -214,6 +222,10 @@ class ModelConfig:
         for name in ("comp_sum", "comp_latents_only"):
             if getattr(self, name) and self.kind != "clasp":
                 raise ValueError(f"{name} is how CLASP composes its latents: the {self.kind} model composes none")
+        if self.posterior_kinds > self.colour_kinds:
+            raise ValueError(
+                f"posterior_kinds reads {self.posterior_kinds} of the colour kinds: there are {self.colour_kinds}"
+            )
         if self.kind_weights and not self.colour_kinds:
             raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
         colours = self.kind_colours
@@ -234,7 +246,7 @@ class ModelConfig:
                 raise ValueError(f"{f.name} must be finite and >= 0, got {v}")
 
 
-_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds"}  # counts where 0 means "none"
+_MAY_BE_ZERO = {"beta_warmup", "comp_frames", "colour_kinds", "posterior_kinds"}  # counts where 0 means "none"
 
 
 def base_size(image_size: int, widths: tuple[int, ...]) -> int:
@@ -273,6 +285,7 @@ _REMOVED = {
     "residual_latent": False,
     "coords": False,
     "transport_weight": 0.0,
+    "independence_critic": 0.0,
 }
 
 
