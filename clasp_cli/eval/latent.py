@@ -13,6 +13,7 @@ import torch
 
 from clasp_cli.data.dataset import DataSplit, Split
 from clasp_cli.model.clasp import CLASP
+from clasp_cli.model.inference import read_latents
 from clasp_cli.model.tensors import to_tensor
 
 
@@ -35,10 +36,14 @@ def frame_pairs(split: DataSplit, n: int, seed: int = 0) -> tuple[np.ndarray, np
 
 
 @torch.no_grad()
-def posterior_means(model: CLASP, frames: np.ndarray, batch: int = 250) -> np.ndarray:
-    """Posterior means of (n, 2, S, S, 3) pairs: (n, z_dim)."""
+def posterior_means(model: CLASP, frames: np.ndarray, batch: int = 250, reading: str = "mean") -> np.ndarray:
+    """Posterior means of (n, 2, S, S, 3) pairs: (n, z_dim); with `reading` "sample", one draw of
+    q(z) each (what the generator trains on), seeded by the batch's place."""
     device = next(model.parameters()).device
-    out = [model.posterior_means(to_tensor(frames[i : i + batch], device))[:, 0] for i in range(0, len(frames), batch)]
+    out = [
+        read_latents(model, to_tensor(frames[i : i + batch], device), reading, seed=i)[:, 0]
+        for i in range(0, len(frames), batch)
+    ]
     return torch.cat(out).cpu().numpy().astype(np.float64)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from clasp_cli.data.clips import ClipDataset
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.errors import ClaspError
-from clasp_cli.eval.latent import frame_pairs, posterior_means, probe_report
+from clasp_cli.eval.latent import frame_pairs, linear_r2, posterior_means, probe_report
 from clasp_cli.eval.plots import pca_figure
 from clasp_cli.eval.tables import model_row, model_rows
 from clasp_cli.media import label_grid, write_image
@@ -280,6 +280,8 @@ def evaluate_transplant_pusht(
         report, pcs = probe_report(mu, probes["moves"], probes["agent"])
         block = probe_report(mu, probes["moves"], probes["block"])[0]
         report = {**report, "knn_r2_block_pose": block["knn_r2_pose"], "linear_r2_block_pose": block["linear_r2_pose"]}
+        sampled = posterior_means(model, probes["frames"], reading="sample")
+        report["linear_r2_u_from_sample"] = round(linear_r2(sampled, probes["moves"]), 4)
         rows.append(
             {
                 **model_row(name, model.cfg, None, str(path)),
@@ -302,7 +304,8 @@ def evaluate_transplant_pusht(
         "transplanted_frames": n_future,
         "units": f"px of {size}-px frames (env px: of the 512-px world)",
         "probe_pairs": int(len(probes["moves"])),
-        "probes": "posterior means; agent = absolute agent position; block_pose = the T's x, y, cos, sin",
+        "probes": "posterior means (from_sample: one draw of q(z)); agent = absolute agent position; "
+        "block_pose = the T's x, y, cos, sin",
         "rows": rows,
         "markdown": transplant_markdown(rows),
         **({"plot": str(plot)} if plot else {}),
@@ -345,12 +348,14 @@ def clip_strip(first: np.ndarray, results: list[np.ndarray], names: list[str], w
 def transplant_markdown(rows: list[dict]) -> str:
     """Transplant error and the probes of z, one row per checkpoint."""
     lines = [
-        "| Model | transplant error (px, mean ± std) | env px | k-NN R² move | linear R² move | k-NN R² agent pos | k-NN R² T pose |",
-        "|---|---|---|---|---|---|---|",
+        "| Model | transplant error (px, mean ± std) | env px | k-NN R² move | linear R² move | from a sample "
+        "| k-NN R² agent pos | k-NN R² T pose |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lat = r.get("latent") or {}
-        cells = [lat.get(k) for k in ("knn_r2_u", "linear_r2_u", "knn_r2_pose", "knn_r2_block_pose")]
+        keys = ("knn_r2_u", "linear_r2_u", "linear_r2_u_from_sample", "knn_r2_pose", "knn_r2_block_pose")
+        cells = [lat.get(k) for k in keys]
         probes = " | ".join("" if v is None else f"{v:.2f}" for v in cells)
         name = r["row"] if "kind" not in r else f"{r['row']} ({r['kind']})"
         lines.append(f"| {name} | {r['mean']:.2f} ± {r['std']:.2f} | {r['mean_env_px']:.1f} | {probes} |")
