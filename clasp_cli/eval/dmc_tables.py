@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from clasp_cli.data.dataset import open_dataset
 from clasp_cli.data.dmc import dataset_repeat, dataset_task
@@ -25,10 +24,9 @@ from clasp_cli.eval.pusht_tables import STRIP_CLIPS, clip_strip, error_stats
 from clasp_cli.eval.tables import model_row, model_rows
 from clasp_cli.media import write_image
 from clasp_cli.model.clasp import CLASP
-from clasp_cli.model.inference import predict, read_latents, transplant
+from clasp_cli.model.inference import predict, transplant
 from clasp_cli.model.maps import ActionMaps
 from clasp_cli.model.store import check_size, checkpoint_name, dmc_checkpoints, load, load_predictor
-from clasp_cli.model.tensors import to_tensor
 from clasp_cli.perceive.dmc_rulers import TaskRuler, task_ruler
 from clasp_cli.progress import progress_iter
 from clasp_cli.sim.dmc import TASKS, DMCWorld
@@ -276,15 +274,14 @@ def momentum_probes(model: CLASP, mu: np.ndarray, probes: dict) -> dict:
     """What z carries besides the probes of probe_report: linear R² of z from the torques, from the
     previous frame's motion and from both (a z that is the torque is explained by the first alone),
     of the torques from a sample of q(z), and of this frame's joint motion from z."""
-    device = next(model.parameters()).device
-    with torch.no_grad():
-        sampled = read_latents(model, to_tensor(probes["frames"], device), "sample")[:, 0].cpu().numpy()
+    frames = probes["frames"]
+    sampled = posterior_means(model, frames, batch=len(frames), reading="sample")  # one draw, seed 0
     u, prev = probes["torques"], probes["previous_motion"]
     return {
         "linear_r2_z_from_torques": round(z_r2(u, mu), 4),
         "linear_r2_z_from_previous_motion": round(z_r2(prev, mu), 4),
         "linear_r2_z_from_both": round(z_r2(np.concatenate([u, prev], 1), mu), 4),
-        "linear_r2_torques_from_sample": round(linear_r2(sampled.astype(np.float64), u), 4),
+        "linear_r2_torques_from_sample": round(linear_r2(sampled, u), 4),
         "linear_r2_motion_from_z": round(linear_r2(mu, probes["motion"]), 4),
     }
 

@@ -178,7 +178,7 @@ class CLASP(WorldModel):
             else:
                 costs = shift_costs(cur, prev, changed_pixels(cur, prev), reach)
             feats.append(costs.view(b, t - 1, -1).to(g.dtype))
-        if self.cfg.colour_kinds:
+        if self.cfg.colour_kinds:  # all kinds' memberships shape each centre: all found, those read kept
             feats.append(kind_moves(frames, self.kind_colours)[..., : 3 * self.cfg.read_kinds].to(g.dtype))
         return self.posterior(torch.cat(feats, dim=-1))
 
