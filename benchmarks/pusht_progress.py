@@ -1,20 +1,22 @@
 """How often PushT models draw the agent, against the training step.
 
 python benchmarks/pusht_progress.py --data DIR --run NAME=RUN ... --out progress.png [--sequences 100]
-    [--results progress.json]
+    [--results progress.json] [--error-out error.png]
 
 Each RUN folder holds copies of its checkpoint taken as it trained (`snap-STEP/`, copies of
 `last/`). A supervised model is measured as `clasp predict --dataset pusht` measures it (the true
 moves, 5 frames given, 10 predicted); a latent model (CLASP, the baseline) as `clasp transplant
 --dataset pusht` does (a donor's z onto another clip's first frame), which needs no map. Prints
 JSON, one point a snapshot: the share of predicted frames in which the detector finds the agent,
-and the agent error (px); draws the first against the step. With `--results`, the points already
-there are kept and only new snapshots measured (run it as the trainings go on).
+and the agent error (px); draws the first against the step (and, with `--error-out`, the second).
+With `--results`, the points already there are kept and only new snapshots measured (run it as the
+trainings go on).
 """
 
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -45,6 +47,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="the figure (PNG)")
     ap.add_argument("--sequences", type=int, default=100)
     ap.add_argument("--results", type=Path, help="JSON of earlier points, kept and updated")
+    ap.add_argument("--error-out", type=Path, help="a second figure: the agent error (px) against the step")
     args = ap.parse_args()
     torch.set_num_threads(1)  # beside the trainings it measures
     done = json.loads(args.results.read_text())["runs"] if args.results and args.results.exists() else {}
@@ -62,12 +65,18 @@ def main() -> None:
             print(f"{name} step {step}: {result[name][-1]}", file=sys.stderr)
             if args.results:  # each point kept as it comes: a long run may be stopped
                 args.results.write_text(json.dumps({"sequences": args.sequences, "runs": result}, indent=2) + "\n")
-    series = {
-        f"{name} ({pts[0]['measured_by']})": [(p["step"], 100 * p["agent_found"], 0.0) for p in pts]
-        for name, pts in result.items()
-        if pts
-    }
-    efficiency_figure(args.out, series, "agent found in predicted frames (%)", "training step", False, 100.0)
+
+    def series(value: Callable[[dict], float]) -> dict[str, list[tuple[int, float, float]]]:
+        return {
+            f"{name} ({pts[0]['measured_by']})": [(p["step"], value(p), 0.0) for p in pts]
+            for name, pts in result.items()
+            if pts
+        }
+
+    found = series(lambda p: 100 * p["agent_found"])
+    efficiency_figure(args.out, found, "agent found in predicted frames (%)", "training step", False, 100.0)
+    if args.error_out:
+        efficiency_figure(args.error_out, series(lambda p: p["error_px"]), "agent error (px)", "training step", False)
     doc = json.dumps({"sequences": args.sequences, "runs": result, "figure": str(args.out)}, indent=2)
     if args.results:
         args.results.write_text(doc + "\n")
