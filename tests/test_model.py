@@ -341,6 +341,22 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
     torch.testing.assert_close(mover(decoded, torch.zeros(1, 8), prev), prev, atol=1e-6, rtol=0)
 
 
+def test_a_pixel_carried_in_from_the_frames_edge_leaves_no_streak_behind() -> None:
+    mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=True)
+    prev = torch.full((1, 3, 16, 16), 0.5)
+    prev[0, :, 0, 8] = 1.0  # an agent's pixel on the top row, carried 1 px down
+    move_left_2_down_1(mover)
+    decoded = torch.zeros(1, 3 + 2, 16, 16)
+    decoded[:, :3] = 0.25
+    decoded[:, 3] = -50.0
+    decoded[:, 3, 0, 8] = 50.0  # pick it up
+    decoded[:, 4] = -50.0
+    with torch.no_grad():
+        out = mover(decoded, torch.zeros(1, 8), prev)[0, 0]
+    assert float(out[1, 6]) == pytest.approx(1.0)  # carried
+    assert float(out[0, 6]) == pytest.approx(0.5)  # nothing carried in from above the frame
+
+
 def test_a_rigid_carry_turns_a_link_about_its_joint_whole_and_starts_as_no_move() -> None:
     s = 32
     mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=s, carry=True, rounded=True, rigid=True)

@@ -113,8 +113,10 @@ class PixelMover(nn.Module):
     A small object moves as a whole, so it costs the decoder only a mask around it, where drawing
     it costs the global state its position to a pixel. Each kernel is separable, a horizontal
     times a vertical one: any move of up to k//2 px. Each 1-D pass is a product with a banded S×S
-    matrix, the border pixels repeated, so its cost does not grow with k (a per-sample k×k
-    convolution made a step 2.6× slower, docs/benchmarks.md).
+    matrix, so its cost does not grow with k (a per-sample k×k convolution made a step 2.6× slower,
+    docs/benchmarks.md). A moved copy repeats the frame's border pixels; a carried layer takes
+    nothing from beyond the frame: repeated, an agent picked up at the edge and carried inward drew
+    a streak from the edge to it (docs/pusht.md).
 
     `whole`: each kernel moves by whole pixels (its largest tap, the softmax's gradient passed
     straight through). A sub-pixel move is a blend, and blends compound over a rollout: a small
@@ -156,7 +158,12 @@ class PixelMover(nn.Module):
             band = torch.zeros(size, s, s)  # band[d, src, dst] = 1 where dst reads src at tap d
             dst = torch.arange(s)
             for d in range(size):
-                band[d, (dst + d - r).clamp(0, s - 1), dst] += 1.0
+                src = dst + d - r
+                if carry:  # a carried layer is what was picked up, and nothing beyond the frame was
+                    inside = (src >= 0) & (src < s)
+                    band[d, src[inside], dst[inside]] = 1.0
+                else:  # a moved copy of the whole frame: its border continues
+                    band[d, src.clamp(0, s - 1), dst] += 1.0
             self.register_buffer("band", band, persistent=False)
 
     @property
