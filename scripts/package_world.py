@@ -10,7 +10,8 @@ python scripts/package_world.py --world pusht|dmc|dmc-finger --data DATA --clasp
   into checkpoints/PREFIX-semi; a kind given its packaged checkpoint instead of a run folder keeps
   it, with the training record and command of its metrics.json (a run folder lost with its
   machine; `--machine KIND=TEXT` and `--trained KIND=COMMAND` say how and by what it trained
-  where that record does not);
+  where that record does not; `--trained` also names the command of a run trained with other
+  flags than `--command-train`);
 - fits the 100-episode maps (500 clips) of the latent checkpoints into them, and 10-
   and all-episode maps of the clasp one into MAPS_DIR (not shipped), for the label-efficiency rows;
 - measures prediction (`clasp predict --dataset WORLD`, with a strip of true and predicted frames
@@ -75,7 +76,8 @@ def main() -> None:
     ap.add_argument("--machine", action="append", default=[], metavar="KIND=TEXT",
                     help="how a checkpoint kept as it is was trained, where its record says otherwise")  # fmt: skip
     ap.add_argument("--trained", action="append", default=[], metavar="KIND=COMMAND",
-                    help="the command that trained a checkpoint kept as it is, where its record says otherwise")  # fmt: skip
+                    help="the command that trained a checkpoint: one kept as it is, where its record says otherwise, "
+                         "or a run folder trained with other flags than --command-train")  # fmt: skip
     ap.add_argument("--command-data", required=True)
     ap.add_argument("--command-train", required=True)
     args = ap.parse_args()
@@ -101,6 +103,7 @@ def main() -> None:
             continue
         run = copy_run(given, name, args.data)
         info[kind] = {**run, "machine": f"{run['machine']}; {beside}"}
+        trained[kind] = commanded.get(kind)  # a run of other flags than --command-train's
     fits = {kind: fit_into(f"{prefix}-{kind}", data, str(100 * CLIPS_PER_EPISODE)) for kind in latent}
     args.maps.mkdir(parents=True, exist_ok=True)
     mapped = {100: str(CKPTS / f"{prefix}-clasp")}
