@@ -4,12 +4,12 @@ python benchmarks/pusht_lost_frames.py --data DIR [--checkpoint CKPT ...] [--cli
 
 `clasp predict --dataset pusht`'s protocol (5 true frames, 10 predicted from the true moves; a
 frame where the detector finds no agent counts as no move). Per checkpoint (default: the packaged
-PushT models): the agent error, the share of frames lost, the error of
-the frames where the agent is found, the share of the mean error that lost frames make, the share
-lost at each predicted step, and the share lost by how near the frame's edge the true agent comes
-in the clip (its least distance from an edge over the conditioning frame and the predicted ones,
-px at 64 px). `--strip`: the first checkpoint's first eight clips that lose it, truth above
-prediction. Prints JSON.
+PushT models): the agent error, the share of frames lost, the error of the frames where the agent
+is found, the share of the mean error that lost frames make, the share lost at each predicted
+step, and the share lost by how near the frame's edge the true agent comes in the clip (its least
+distance from an edge over the last conditioning frame and the predicted ones, px at 64 px).
+`--strip`: the first checkpoint's first eight clips that lose it, truth above prediction. Prints
+JSON.
 """
 
 import argparse
