@@ -21,7 +21,6 @@ import torch
 
 from clasp_cli.eval.pusht_tables import PREDICT_DEFAULTS, PredictionTask, _detect, _relative, open_pusht
 from clasp_cli.media import write_image
-from clasp_cli.model.inference import predict
 from clasp_cli.model.store import load_predictor
 from clasp_cli.perceive.pusht import detect_agent, to_px
 
@@ -54,11 +53,7 @@ def main() -> None:
         "clips_by_edge_px": {f"{a}-{b}": int(((edge >= a) & (edge < b)).sum()) for a, b in bins},
     }
     for i, (model, maps, path, _) in enumerate(loaded):
-        f, u = clips.frames, clips.moves
-        batches = [slice(lo, lo + 50) for lo in range(0, len(f), 50)]
-        pred = np.concatenate(
-            [predict(model, maps, f[b, :COND], u[b, COND - 1 : COND + FUTURE - 1], u[b, : COND - 1]) for b in batches]
-        )
+        pred = task.predicted(model, maps)
         found = _detect(pred, detect_agent)
         lost = ~np.isfinite(found).all(-1)
         dp, _ = _relative(found, task.origin)
@@ -72,7 +67,8 @@ def main() -> None:
             "lost_by_edge_px": {f"{a}-{b}": _share(lost[(edge >= a) & (edge < b)]) for a, b in bins},
         }
         if i == 0 and args.strip is not None and lost.any():
-            rows = [np.concatenate([np.concatenate(list(f[j, COND : COND + FUTURE]), 1), np.concatenate(list(pred[j]), 1)])
+            truth = clips.frames[:, COND : COND + FUTURE]
+            rows = [np.concatenate([np.concatenate(list(truth[j]), 1), np.concatenate(list(pred[j]), 1)])
                     for j in np.flatnonzero(lost.any(1))[:8]]  # fmt: skip
             write_image(args.strip, np.concatenate(rows))
     print(json.dumps(out, indent=2))

@@ -344,7 +344,7 @@ def test_carried_pixels_move_with_their_mask_and_the_drawing_fills_where_they_we
 def test_a_pixel_carried_in_from_the_frames_edge_leaves_no_streak_behind() -> None:
     mover = PixelMover(g_dim=8, kernels=1, size=9, image_size=16, carry=True)
     prev = torch.full((1, 3, 16, 16), 0.5)
-    prev[0, :, 0, 8] = 1.0  # an agent's pixel on the top row, carried 1 px down
+    prev[0, :, 0, 8] = 1.0  # an agent's pixel on the top row, carried 2 px left and 1 px down
     move_left_2_down_1(mover)
     decoded = torch.zeros(1, 3 + 2, 16, 16)
     decoded[:, :3] = 0.25

@@ -148,14 +148,19 @@ class PredictionTask:
         u = pool[np.random.default_rng(seed).integers(0, len(pool), (len(self.true_dp), self.f))]
         return self._row(to_px(np.cumsum(u, axis=1), self.clips.size), None)
 
-    def model(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> dict:
-        """A model's row (maps: its MLP_lat; None for the supervised model)."""
+    def predicted(self, model: CLASP, maps: ActionMaps | None, batch: int = 50) -> np.ndarray:
+        """A model's predicted frames (N, F, S, S, 3) from the true moves (maps: its MLP_lat; None
+        for the supervised model)."""
         k, end, c = self.k, self.k + self.f, self.clips
         preds = []
         for lo in progress_iter(range(0, len(c.frames), batch), "predicting"):
             sl = slice(lo, lo + batch)
             preds.append(predict(model, maps, c.frames[sl, :k], c.moves[sl, k - 1 : end - 1], c.moves[sl, : k - 1]))
-        pred = np.concatenate(preds)
+        return np.concatenate(preds)
+
+    def model(self, model: CLASP, maps: ActionMaps | None) -> dict:
+        """A model's row (maps: its MLP_lat; None for the supervised model)."""
+        pred = self.predicted(model, maps)
         self.shown.append(pred[:STRIP_CLIPS])
         dp, lost = _relative(_detect(pred, detect_agent), self.origin)
         block = _detect(pred, detect_block)
