@@ -145,7 +145,8 @@ def main() -> None:
     n_all = labels[2] * CLIPS_PER_EPISODE
     commands = {
         "data": args.command_data,
-        "train": args.command_train + " --model KIND",
+        # the command as given when it names --model KIND itself (else run as typed it would say it twice)
+        "train": args.command_train if "--model KIND" in args.command_train else f"{args.command_train} --model KIND",
         "fit_map": f"clasp fit-map --checkpoint checkpoints/{prefix}-KIND --data DATA --labeled {100 * CLIPS_PER_EPISODE}",
         "prediction": f"clasp predict --dataset {dataset} --data DATA --strip prediction.png",
         "label_efficiency": f"clasp predict --dataset {dataset} --data DATA --checkpoint MAP_{labels[0]} --checkpoint "

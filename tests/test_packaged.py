@@ -1,6 +1,7 @@
 """The shipped checkpoints: they load from a fresh install and transplant the example motion."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -133,6 +134,20 @@ def test_packaged_configs_name_their_data_not_a_machines_folders() -> None:
         data = json.loads(path.read_text())["data"]
         assert "/" not in data["root"] and "cache" not in data, (path, data["root"])
         assert data.get("sha256"), path
+
+
+def test_packaged_training_commands_run_as_typed() -> None:
+    """Each shipped metrics.json's training command names its own model, once a stage, with no
+    placeholder left in it (a user copies it to retrain the checkpoint)."""
+    shelf = resolve_checkpoint("reacher-clasp").parent
+    for path in sorted(shelf.glob("*/metrics.json")):
+        kind = json.loads((path.parent / "config.json").read_text())["model"]["kind"]
+        train = json.loads(path.read_text())["commands"]["train"]
+        for stage in re.split(r";|then:", train):
+            models = re.findall(r"--model (\S+)", stage)
+            assert models in ([], [kind]), (path.parent.name, stage)
+            flags = re.findall(r"(?<!\S)--[a-z][a-z0-9-]*", stage)
+            assert len(flags) == len(set(flags)), (path.parent.name, stage)
 
 
 def test_the_readmes_dmc_servo_runs_as_typed(tmp_path: Path) -> None:
