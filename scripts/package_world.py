@@ -159,7 +159,10 @@ def main() -> None:
         name = f"{prefix}-{kind}"
         train = f"{args.command_train_semi} --model clasp" if kind == "semi" else commands["train"]
         train = (trained.get(kind) or train).replace("--model KIND", f"--model {kind}")
-        metrics = {"checkpoint": name, **info[kind], **results, "commands": {**commands, "train": train}}
+        own = {**commands, "train": train, "fit_map": commands["fit_map"].replace("KIND", kind)}
+        if kind not in fits:  # the supervised model has no map to fit
+            del own["fit_map"]
+        metrics = {"checkpoint": name, **info[kind], **results, "commands": own}
         if kind in fits:
             metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
         (CKPTS / name / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

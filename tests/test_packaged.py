@@ -137,8 +137,8 @@ def test_packaged_configs_name_their_data_not_a_machines_folders() -> None:
 
 
 def test_packaged_training_commands_run_as_typed() -> None:
-    """Each shipped metrics.json's training command names its own model, once a stage, with no
-    placeholder left in it (a user copies it to retrain the checkpoint)."""
+    """Each shipped metrics.json's training command names its own model, once a stage, and no
+    command of it says KIND where it could name the checkpoint (a user copies them as typed)."""
     shelf = resolve_checkpoint("reacher-clasp").parent
     for path in sorted(shelf.glob("*/metrics.json")):
         kind = json.loads((path.parent / "config.json").read_text())["model"]["kind"]
@@ -148,6 +148,8 @@ def test_packaged_training_commands_run_as_typed() -> None:
             assert models in ([], [kind]), (path.parent.name, stage)
             flags = re.findall(r"(?<!\S)--[a-z][a-z0-9-]*", stage)
             assert len(flags) == len(set(flags)), (path.parent.name, stage)
+        commands = json.loads(path.read_text())["commands"]
+        assert not [c for c in commands.values() if "KIND" in c], path.parent.name
 
 
 def test_the_readmes_dmc_servo_runs_as_typed(tmp_path: Path) -> None:
