@@ -142,13 +142,12 @@ def test_packaged_training_commands_run_as_typed() -> None:
     shelf = resolve_checkpoint("reacher-clasp").parent
     for path in sorted(shelf.glob("*/metrics.json")):
         kind = json.loads((path.parent / "config.json").read_text())["model"]["kind"]
-        train = json.loads(path.read_text())["commands"]["train"]
-        for stage in re.split(r";|then:", train):
+        commands = json.loads(path.read_text())["commands"]
+        for stage in re.split(r";|then:", commands["train"]):
             models = re.findall(r"--model (\S+)", stage)
             assert models in ([], [kind]), (path.parent.name, stage)
             flags = re.findall(r"(?<!\S)--[a-z][a-z0-9-]*", stage)
             assert len(flags) == len(set(flags)), (path.parent.name, stage)
-        commands = json.loads(path.read_text())["commands"]
         assert not [c for c in commands.values() if "KIND" in c], path.parent.name
 
 
