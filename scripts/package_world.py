@@ -147,7 +147,6 @@ def main() -> None:
         "data": args.command_data,
         # the command as given when it names --model KIND itself (else run as typed it would say it twice)
         "train": args.command_train if "--model KIND" in args.command_train else f"{args.command_train} --model KIND",
-        "fit_map": f"clasp fit-map --checkpoint checkpoints/{prefix}-KIND --data DATA --labeled {100 * CLIPS_PER_EPISODE}",
         "prediction": f"clasp predict --dataset {dataset} --data DATA --strip prediction.png",
         "label_efficiency": f"clasp predict --dataset {dataset} --data DATA --checkpoint MAP_{labels[0]} --checkpoint "
         f"{prefix}-clasp --checkpoint MAP_{labels[2]} (maps: clasp fit-map --labeled "
@@ -159,11 +158,10 @@ def main() -> None:
         name = f"{prefix}-{kind}"
         train = f"{args.command_train_semi} --model clasp" if kind == "semi" else commands["train"]
         train = (trained.get(kind) or train).replace("--model KIND", f"--model {kind}")
-        own = {**commands, "train": train, "fit_map": commands["fit_map"].replace("KIND", kind)}
-        if kind not in fits:  # the supervised model has no map to fit
-            del own["fit_map"]
-        metrics = {"checkpoint": name, **info[kind], **results, "commands": own}
-        if kind in fits:
+        metrics = {"checkpoint": name, **info[kind], **results, "commands": {**commands, "train": train}}
+        if kind in fits:  # the supervised model has no map to fit
+            fit_map = f"clasp fit-map --checkpoint checkpoints/{name} --data DATA --labeled {100 * CLIPS_PER_EPISODE}"
+            metrics["commands"]["fit_map"] = fit_map
             metrics["map"] = {k: fits[kind][k] for k in ("labeled", "data", "heldout", "train_errors", "seconds")}
         (CKPTS / name / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     for what in ("prediction", "label_efficiency", "transplant", "servo"):
