@@ -164,6 +164,9 @@ def _checked_precision(train_cfg: TrainConfig, dev: torch.device) -> TrainConfig
     precision = resolve_precision(train_cfg.precision, dev)
     if precision == "bf16" and dev.type == "cpu" and not fast_bf16():
         print("clasp: --precision bf16 on a CPU without AMX or AVX-512-BF16: slower than fp32", file=sys.stderr)
+    elif precision == "bf16" and train_cfg.precision == "auto":
+        # Said, because a run trained so differs in its last bits from one trained elsewhere in fp32.
+        print(f"clasp: note: training in bf16 autocast (a fast bf16 path on this {dev.type}; --precision fp32 to turn it off)", file=sys.stderr)  # fmt: skip
     return replace(train_cfg, precision=precision)
 
 

@@ -343,7 +343,7 @@ def test_kill_9_at_any_moment_leaves_a_checkpoint_resume_reads(tiny_plain: Path,
 
 
 def test_precision_is_resolved_recorded_and_auto_takes_bf16_only_with_a_fast_path(
-    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tiny_plain: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
 ) -> None:
     from clasp_cli import device
 
@@ -358,6 +358,7 @@ def test_precision_is_resolved_recorded_and_auto_takes_bf16_only_with_a_fast_pat
     train(tiny_plain, tmp_path / "bf16", ModelConfig(**TINY), tcfg(precision="auto"), device="cpu", show_progress=False)
     doc = json.loads((tmp_path / "bf16" / "last" / "config.json").read_text())
     assert doc["train"]["precision"] == "bf16"  # what auto resolved to (the fast path faked above)
+    assert "training in bf16 autocast" in capsys.readouterr().err  # and said so
     lines = [json.loads(line) for line in (tmp_path / "bf16" / "metrics.jsonl").read_text().splitlines()]
     assert all(math.isfinite(r["loss"]) for r in lines)
     one_line_error(
