@@ -172,6 +172,11 @@ def test_kl_of_standard_normal_is_zero() -> None:
     mu, logvar = torch.zeros(3, 10), torch.zeros(3, 10)
     assert torch.allclose(kl_std_normal(mu, logvar), torch.zeros(3))
     assert (kl_std_normal(mu + 1, logvar) > 0).all()
+    # bf16 inputs (autocast's Linear outputs): the KL still in fp32, as from fp32 inputs
+    mu, logvar = torch.full((3, 10), 0.3), torch.full((3, 10), -0.01)
+    kl = kl_std_normal(mu.bfloat16(), logvar.bfloat16())
+    assert kl.dtype == torch.float32
+    torch.testing.assert_close(kl, kl_std_normal(mu.bfloat16().float(), logvar.bfloat16().float()))
 
 
 def test_supervised_model_learns_from_actions_and_needs_them() -> None:

@@ -304,7 +304,10 @@ class ActionTransform(nn.Module):
 
 
 def kl_std_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
-    """KL(N(mu, exp(logvar)) || N(0, I)), summed over the last dim."""
+    """KL(N(mu, exp(logvar)) || N(0, I)), summed over the last dim, in fp32 whatever the inputs'
+    precision: under bf16 autocast, exp(logvar) − 1 − logvar of a dimension near the prior would
+    cancel to bf16's rounding, and the sum keep three digits."""
+    mu, logvar = mu.float(), logvar.float()
     return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)
 
 
