@@ -13,11 +13,14 @@ python scripts/package_prediction.py --data DATA --fresh FRESH --supervised RUN 
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from clasp_cli.device import fast_bf16
 
 ROOT = Path(__file__).resolve().parent.parent
 CKPTS = ROOT / "checkpoints"
@@ -94,7 +97,9 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
         "steps": trainer["step"],
         "train_wall_s": train_wall_s(log),
         "steps_per_s": log[-1]["steps_per_s"],
-        "machine": f"2 CPU cores (AVX2), torch threads: {threads}",
+        # the machine packaging it, which trained it (run folders do not travel between machines)
+        "machine": f"{os.cpu_count()} CPU cores ({'AMX or AVX-512-BF16' if fast_bf16() else 'AVX2'}), "
+        f"torch threads: {threads}, {config['train'].get('precision', 'fp32')}",
         "last_log": log[-1],
     }
 
