@@ -97,7 +97,7 @@ def copy_run(run: Path, name: str, data: Path) -> dict:
         "steps": trainer["step"],
         "train_wall_s": train_wall_s(log),
         "steps_per_s": log[-1]["steps_per_s"],
-        # the machine packaging it, which trained it (run folders do not travel between machines)
+        # this machine's: a run folder is packaged on the machine that trained it
         "machine": f"{os.cpu_count()} CPU cores ({'AMX or AVX-512-BF16' if fast_bf16() else 'AVX2'}), "
         f"torch threads: {threads}, {config['train'].get('precision', 'fp32')}",
         "last_log": log[-1],
