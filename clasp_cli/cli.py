@@ -120,7 +120,6 @@ LIMITS: dict[str, Limit] = {
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
     "adversarial_weight": Limit(0, 1e4),
-    "transport_weight": Limit(0, 1e4),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -647,15 +646,6 @@ def train_cmd(
             "(default: 0, off).",
         ),
     ] = None,
-    transport_weight: Annotated[
-        Optional[float],
-        typer.Option(
-            metavar="C",
-            help="Adds C times how far each colour kind is drawn from its true place (a transport distance, "
-            "in px; needs --colour-kinds), so that a thin part drawn near its place costs less than a haze "
-            "(default: 0, off).",
-        ),
-    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -736,8 +726,7 @@ def train_cmd(
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,
-               "colour_kinds": colour_kinds, "kind_weights": kind_weights, "posterior_kinds": posterior_kinds,
-               "transport_weight": transport_weight},  # fmt: skip
+               "colour_kinds": colour_kinds, "kind_weights": kind_weights, "posterior_kinds": posterior_kinds},  # fmt: skip
         announce=tuple(said),
     )  # fmt: skip
     emit_json({"out": str(out), **result}, json_out)

@@ -31,7 +31,6 @@ from clasp_cli.model.networks import (
     mlp,
     sample,
 )
-from clasp_cli.model.transport import kind_transport
 
 # The vote weights' logits are the weigher's output times this: at 1, Adam (about lr a step) moved a
 # weight by under 10% in 250 steps on PushT (agent 1.14, others 1.08); it must fall by e^-4 in a few hundred.
@@ -157,8 +156,6 @@ class CLASP(WorldModel):
             rec = reconstruction(x_hat, target, motion_weights(target, source, self.cfg.motion_weight, kinds))
         if self.critic is not None:
             rec = rec + adversarial_term(self.critic, self.cfg.adversarial_weight, x_hat, target, source)
-        if self.cfg.transport_weight:  # model/transport.py
-            rec = rec + self.cfg.transport_weight * kind_transport(x_hat, target, self.kind_colours)
         return rec, plain
 
     def infer(self, frames: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -186,12 +183,14 @@ class CLASP(WorldModel):
         return self.posterior(torch.cat(feats, dim=-1))
 
     def vote_weights(self, cur: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-        """With vote_weights: each pixel's weight (B, 1, S, S) > 0 from its colour in `cur`, `prev` (B, 3, S, S)."""
+        """With vote_weights: each pixel's weight (B, 1, S, S), positive, from its colour in frames
+        `cur` and `prev` (B, 3, S, S); all 1 before training."""
         logits = VOTE_WEIGHT_GAIN * self.vote_weigher(torch.cat([cur, prev], dim=1).float())
         return logits.clamp(-10, 10).exp()
 
     def embed_actions(self, u: torch.Tensor) -> torch.Tensor:
-        """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → its latents (B, N, z_dim)."""
+        """Supervised model: actions (B, N) in degrees or (B, N, action_dim) → the latents that drive
+        it (B, N, z_dim)."""
         return self.action_embed((u[..., None] if u.dim() == 2 else u) / self.cfg.action_scale)
 
     def unroll(self, g_cond: torch.Tensor, latents: torch.Tensor, indicator: float = 0.0) -> torch.Tensor:
@@ -354,7 +353,8 @@ class CLASP(WorldModel):
             raise ValueError("the supervised model needs the actions between its conditioning frames")
         else:
             z = self.infer(cond, g)[0]
-        # the same for every rollout from these frames: read once (a plan's 40 rollouts run only their own steps)
+        # The transitions between the conditioning frames are the same for every rollout from
+        # them: read once here (a plan's 40 rollouts then run only their own steps).
         state = self._unroll(g[:, :-1], z)[1] if z.shape[1] else None
         if self.moves:
             skips = [f[:, -1] for f in skips]

@@ -1,7 +1,8 @@
 """Model and training configuration: plain data, saved into every checkpoint's config.json.
 
 The defaults are what ships: the objective that made z the action on the reacher, at the cpu
-preset's sizes. `PRESETS` change sizes and schedules; `OBJECTIVES` name the paper's objective."""
+preset's sizes. `PRESETS` change sizes and schedules; `OBJECTIVES` name the paper's objective.
+"""
 
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ class ModelConfig:
     # Steps over which β_z, and z's sampling noise with it, rise from 0 to their values (0: none):
     # training starts as an autoencoder, z = μ, and becomes the paper's VAE. Where frames are
     # carried, z pays only once the masks pick the agent up, and they pick it up only once z says
-    # where it goes; from a noisy z that says little, the decoder learns to ignore it (docs/pusht.md).
+    # where it goes; from a noisy z that says little, the decoder learns to ignore it first
+    # (docs/pusht.md).
     beta_warmup: int = 0
     # Nats of KL_z a transition that cost nothing (free bits, Kingma et al. 2016): below them the KL
     # sends no gradient; above them the objective is the paper's. Where frames are carried, a z that
@@ -137,8 +139,6 @@ class ModelConfig:
     # critic tells predicted next frames from true ones, and the generator is asked to fool it,
     # so that a part whose place is uncertain is not drawn as a haze or left out. 0: off.
     adversarial_weight: float = 0.0
-    # c of how far each colour kind is drawn from its true place (model/transport.py). 0: off.
-    transport_weight: float = 0.0
     # Semi-supervised (after LAOM, Nikulin et al. 2025), never called CLASP in a table: c of the
     # term c·‖MLP(z) − u/action_scale‖² on the transitions whose labels training keeps
     # (TrainConfig.labeled_in_training). 0: off, z learned from video alone.
@@ -226,9 +226,8 @@ class ModelConfig:
             raise ValueError(
                 f"posterior_kinds reads {self.posterior_kinds} of the colour kinds: there are {self.colour_kinds}"
             )
-        for name in ("kind_weights", "transport_weight"):  # the motion weight's share, where each is drawn
-            if getattr(self, name) and not self.colour_kinds:
-                raise ValueError(f"{name} weighs the colour kinds: it needs colour_kinds")
+        if self.kind_weights and not self.colour_kinds:
+            raise ValueError("kind_weights shares the motion weight among colour kinds: it needs colour_kinds")
         colours = self.kind_colours
         if colours and (len(colours) != 3 * self.colour_kinds or not all(0 <= c <= 255 for c in colours)):
             raise ValueError(f"kind_colours must be {self.colour_kinds} RGB colours (0..255), got {list(colours)}")
@@ -285,6 +284,7 @@ _REMOVED = {
     "tolerance": 0,
     "residual_latent": False,
     "coords": False,
+    "transport_weight": 0.0,
     "independence_critic": 0.0,
 }
 

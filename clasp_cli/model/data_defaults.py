@@ -48,7 +48,6 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "colour_kinds": UNDRAWN_COLOUR_KINDS if latent else model_cfg.colour_kinds,
         "kind_weights": latent or model_cfg.kind_weights,
         "posterior_kinds": model_cfg.posterior_kinds,
-        "transport_weight": model_cfg.transport_weight,  # with the kinds it needs
         # the move of a small agent is a few pixels of a frame: q(z) needs every step's error
         "teacher_posterior": model_cfg.teacher_posterior and not undrawn,
         # one composition, of two moves: a carry reaches 8 px, PushT's agent moves 11 px in four frames
