@@ -1,0 +1,83 @@
+"""Whether the supervised PushT model, given the moves as a latent model's q(z) reads them, falls to
+that latent model's error: is the gap between them in how precisely z says the move, or in the
+latent model's generator?
+
+python benchmarks/pusht_read_moves.py --data DIR --supervised CKPT --latent CKPT [--latent CKPT2 ...] [--clips 100]
+
+`clasp predict --dataset pusht`'s protocol (5 true frames, 10 predicted), on the first test clips.
+For each latent checkpoint (with its fitted map), the moves it reads are MLP_act of its posterior
+means over each clip's transitions; the supervised model is then driven by them in place of the
+true moves (the moves between the conditioning frames too), and by the true moves plus Gaussian
+noise of the reading's error size (the same RMS per axis, blind to the clip; three draws, the same
+for every checkpoint). Rows: the agent error
+(px at 64 px) and the share of frames where it is lost, beside the supervised model's own row and
+the latent model's (from the true moves through its MLP_lat). Also the reading's error: the RMS of
+read − true move, in px at 64 px. Prints JSON.
+"""
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from clasp_cli.eval.pusht_tables import PredictionTask, open_pusht
+from clasp_cli.model.inference import sequence_latents
+from clasp_cli.model.store import load_predictor
+from clasp_cli.perceive.pusht import to_px
+
+COND, FUTURE = 5, 10
+
+
+def row(task: PredictionTask, model: torch.nn.Module, maps: object) -> dict:
+    r = task.model(model, maps)
+    return {"agent_error_px": r["mean"], "agent_lost": r["agent_lost"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--supervised", required=True)
+    ap.add_argument("--latent", action="append", required=True)
+    ap.add_argument("--clips", type=int, default=100)
+    args = ap.parse_args()
+    torch.set_num_threads(1)  # beside the trainings it looks at
+    sup, _, sup_path, _ = load_predictor(args.supervised, "cpu", "video")
+    if not sup.cfg.supervised:
+        raise SystemExit(f"{sup_path}: --supervised takes the supervised model")
+    _, clips = open_pusht(args.data, sup.cfg.image_size, args.clips)
+    end = COND + FUTURE
+    clips = replace(clips, frames=clips.frames[:, :end], moves=clips.moves[:, : end - 1])
+    out = {
+        "supervised": str(sup_path),
+        "clips": len(clips.frames),
+        "true moves": row(PredictionTask(clips, COND, FUTURE), sup, None),
+    }
+    for spec in args.latent:
+        model, maps, path, _ = load_predictor(spec, "cpu", "video")
+        if maps is None:
+            raise SystemExit(f"{path}: --latent takes a latent model with its map")
+        with torch.no_grad():
+            read = maps.action(torch.tensor(sequence_latents(model, clips.frames))).numpy()
+        miss = read - clips.moves
+        rms = np.sqrt((miss**2).reshape(-1, 2).mean(0))
+        draws = [np.random.default_rng(seed).normal(size=miss.shape) * rms for seed in range(3)]
+        noisy = [row(PredictionTask(replace(clips, moves=clips.moves + d), COND, FUTURE), sup, None) for d in draws]
+        out[str(path)] = {
+            "reading_rms_px": [
+                round(float(v), 3) for v in np.sqrt((to_px(miss, clips.size) ** 2).reshape(-1, 2).mean(0))
+            ],
+            "latent model, mapped from the true moves": row(PredictionTask(clips, COND, FUTURE), model, maps),
+            "supervised, the moves it reads": row(PredictionTask(replace(clips, moves=read), COND, FUTURE), sup, None),
+            "supervised, true moves + noise of that size (each draw)": noisy,
+            "supervised, true moves + noise of that size": round(
+                float(np.mean([r["agent_error_px"] for r in noisy])), 4
+            ),
+        }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
