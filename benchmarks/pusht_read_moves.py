@@ -12,7 +12,9 @@ noise of the reading's error size (the same RMS per axis, blind to the clip; thr
 for every checkpoint). Rows: the agent error
 (px at 64 px) and the share of frames where it is lost, beside the supervised model's own row and
 the latent model's (from the true moves through its MLP_lat). Also the reading's error: the RMS of
-read − true move, in px at 64 px. Prints JSON.
+read − true move, in px at 64 px; and the noise of the z its generator trains on, a sample of
+q(z): the RMS of MLP_act(sample) − MLP_act(mean), with the supervised model driven by the moves a
+sample reads. Prints JSON.
 """
 
 import argparse
@@ -23,17 +25,24 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from clasp_cli.eval.pusht_tables import PredictionTask, open_pusht
-from clasp_cli.model.inference import sequence_latents
+from clasp_cli.eval.pusht_tables import PredictionTask, PushTClips, open_pusht
+from clasp_cli.model.inference import read_latents, sequence_latents
 from clasp_cli.model.store import load_predictor
+from clasp_cli.model.tensors import to_tensor
 from clasp_cli.perceive.pusht import to_px
 
 COND, FUTURE = 5, 10
 
 
-def row(task: PredictionTask, model: torch.nn.Module, maps: object) -> dict:
-    r = task.model(model, maps)
+def row(clips: PushTClips, model: torch.nn.Module, maps: object) -> dict:
+    """A model's agent error and lost share, predicting these clips from their moves."""
+    r = PredictionTask(clips, COND, FUTURE).model(model, maps)
     return {"agent_error_px": r["mean"], "agent_lost": r["agent_lost"]}
+
+
+def rms(d: np.ndarray) -> np.ndarray:
+    """Root mean square per axis of differences (..., 2)."""
+    return np.sqrt((d**2).reshape(-1, 2).mean(0))
 
 
 def main() -> None:
@@ -53,7 +62,7 @@ def main() -> None:
     out = {
         "supervised": str(sup_path),
         "clips": len(clips.frames),
-        "true moves": row(PredictionTask(clips, COND, FUTURE), sup, None),
+        "true moves": row(clips, sup, None),
     }
     for spec in args.latent:
         model, maps, path, _ = load_predictor(spec, "cpu", "video")
@@ -61,20 +70,22 @@ def main() -> None:
             raise SystemExit(f"{path}: --latent takes a latent model with its map")
         with torch.no_grad():
             read = maps.action(torch.tensor(sequence_latents(model, clips.frames))).numpy()
+            batches = range(0, len(read), 50)
+            sample = [read_latents(model, to_tensor(clips.frames[i : i + 50], "cpu"), "sample", i) for i in batches]
+            sampled = maps.action(torch.cat(sample)).numpy()
         miss = read - clips.moves
-        rms = np.sqrt((miss**2).reshape(-1, 2).mean(0))
-        draws = [np.random.default_rng(seed).normal(size=miss.shape) * rms for seed in range(3)]
-        noisy = [row(PredictionTask(replace(clips, moves=clips.moves + d), COND, FUTURE), sup, None) for d in draws]
+        draws = [np.random.default_rng(seed).normal(size=miss.shape) * rms(miss) for seed in range(3)]
+        noisy = [row(replace(clips, moves=clips.moves + d), sup, None) for d in draws]
         out[str(path)] = {
-            "reading_rms_px": [
-                round(float(v), 3) for v in np.sqrt((to_px(miss, clips.size) ** 2).reshape(-1, 2).mean(0))
-            ],
-            "latent model, mapped from the true moves": row(PredictionTask(clips, COND, FUTURE), model, maps),
-            "supervised, the moves it reads": row(PredictionTask(replace(clips, moves=read), COND, FUTURE), sup, None),
+            "reading_rms_px": rms(to_px(miss, clips.size)).round(3).tolist(),
+            "latent model, mapped from the true moves": row(clips, model, maps),
+            "supervised, the moves it reads": row(replace(clips, moves=read), sup, None),
             "supervised, true moves + noise of that size (each draw)": noisy,
             "supervised, true moves + noise of that size": round(
                 float(np.mean([r["agent_error_px"] for r in noisy])), 4
             ),
+            "sampling_noise_rms_px": rms(to_px(sampled - read, clips.size)).round(3).tolist(),
+            "supervised, the moves a sample of q(z) reads": row(replace(clips, moves=sampled), sup, None),
         }
     print(json.dumps(out, indent=2))
 
