@@ -120,6 +120,7 @@ LIMITS: dict[str, Limit] = {
     "comp_frames": Limit(0, 1000),
     "motion_weight": Limit(0, 1e4),
     "adversarial_weight": Limit(0, 1e4),
+    "sample_noise": Limit(0, 1),
     "move_kernels": Limit(1, 64),
     "z_dim": Limit(1, 256),
     "colour_kinds": Limit(0, 64),
@@ -646,6 +647,14 @@ def train_cmd(
             "(default: 0, off).",
         ),
     ] = None,
+    sample_noise: Annotated[
+        Optional[float],
+        typer.Option(
+            metavar="S",
+            help="Latent models: the generator trains on z = μ + S·σ·ε, a sample of q(z) at S = 1 (default), "
+            "its mean at 0.",
+        ),
+    ] = None,
     posterior_frames: Annotated[
         Optional[bool],
         typer.Option(
@@ -692,7 +701,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, adversarial_weight=adversarial_weight, comp_sum=comp_sum or None,
+            z_dim=z_dim, adversarial_weight=adversarial_weight, sample_noise=sample_noise, comp_sum=comp_sum or None,
             comp_latents_only=comp_latents_only or None,
         )  # fmt: skip
     except ValueError as e:

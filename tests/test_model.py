@@ -464,6 +464,23 @@ def test_the_warm_up_scales_the_kl_of_z_and_its_noise() -> None:
     assert warm == pytest.approx(rec0) and logs[0.0, 1][1] == pytest.approx(rec0)  # z = μ, no KL
 
 
+def test_sample_noise_scales_what_the_generator_trains_on_and_not_the_kl() -> None:
+    """At 0 the generator trains on z = μ (the same reconstruction whatever the draw) while the KL
+    of q(z) still counts; at 0.5 the draw matters again."""
+    x = frames(2, 4)
+    recs = {}
+    for noise in (0.0, 0.5):
+        torch.manual_seed(0)
+        m = CLASP(ModelConfig(**TINY, kind="baseline", beta_z=2.0, sample_noise=noise))
+        for seed in (0, 1):
+            torch.manual_seed(seed)
+            loss, log = m.loss(x, n_cond=2)
+            recs[noise, seed] = float(log["rec"])
+            assert loss.item() == pytest.approx(float(log["rec"]) + 2.0 * float(log["kl_z"]))
+    assert recs[0.0, 0] == pytest.approx(recs[0.0, 1])
+    assert recs[0.5, 0] != pytest.approx(recs[0.5, 1])
+
+
 def test_free_nats_send_no_kl_gradient_below_them_and_the_papers_above() -> None:
     x = frames(2, 4)
     grads = []

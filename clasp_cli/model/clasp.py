@@ -292,7 +292,7 @@ class CLASP(WorldModel):
             logs = {"rec": rec, "rec_plain": plain, "kl_z": torch.zeros(()), "mse_px": 2 * plain / frames[0, 0].numel()}
             return rec, detached({**logs, "loss": rec})
         mu, logvar = self.infer(frames, g)
-        z = sample(mu, logvar, self.beta_scale)  # the warm-up opens the bottleneck: from z = μ to a sample
+        z = sample(mu, logvar, self.beta_scale * cfg.sample_noise)  # the warm-up opens it: from z = μ to a sample
         rec, plain = self.prediction_term(frames, g, skips, z, n_cond)
         kl_z = kl_std_normal(mu, logvar).mean()
         loss = rec + cfg.beta_z * self.beta_scale * kl_z.clamp(min=cfg.kl_free)

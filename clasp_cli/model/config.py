@@ -1,8 +1,7 @@
 """Model and training configuration: plain data, saved into every checkpoint's config.json.
 
 The defaults are what ships: the objective that made z the action on the reacher, at the cpu
-preset's sizes. `PRESETS` change sizes and schedules; `OBJECTIVES` name the paper's objective.
-"""
+preset's sizes. `PRESETS` change sizes and schedules; `OBJECTIVES` name the paper's objective."""
 
 from __future__ import annotations
 
@@ -50,9 +49,10 @@ class ModelConfig:
     # Steps over which β_z, and z's sampling noise with it, rise from 0 to their values (0: none):
     # training starts as an autoencoder, z = μ, and becomes the paper's VAE. Where frames are
     # carried, z pays only once the masks pick the agent up, and they pick it up only once z says
-    # where it goes; from a noisy z that says little, the decoder learns to ignore it first
-    # (docs/pusht.md).
+    # where it goes; from a noisy z that says little, the decoder learns to ignore it (docs/pusht.md).
     beta_warmup: int = 0
+    # The generator trains on z = μ + this·σ·ε (1: a sample of q(z), the paper's; the KL is q(z)'s).
+    sample_noise: float = 1.0
     # Nats of KL_z a transition that cost nothing (free bits, Kingma et al. 2016): below them the KL
     # sends no gradient; above them the objective is the paper's. Where frames are carried, a z that
     # says a small agent's move only roughly is worth little (the decoder hedges, and blurs), so it
