@@ -651,8 +651,8 @@ def train_cmd(
         Optional[float],
         typer.Option(
             metavar="S",
-            help="Latent models: the generator trains on z = μ + S·σ·ε, a sample of q(z) at S = 1 (default), "
-            "its mean at 0.",
+            help="Latent models: the generator trains on z = μ + S·σ·ε, a sample of q(z) at S = 1, its mean "
+            "at 0 (default: 1; 0.25 for video clasp did not draw, see docs/model.md).",
         ),
     ] = None,
     posterior_frames: Annotated[
@@ -701,7 +701,7 @@ def train_cmd(
             beta_z=beta_z, beta_nu=beta_nu, eval_every=eval_every, labeled=labeled, seed=seed,
             labeled_in_training=labeled_in_training, label_weight=label_weight,
             threads=threads, precision=precision, compile=compile_step, image_size=size, move_kernels=move_kernels,
-            z_dim=z_dim, adversarial_weight=adversarial_weight, sample_noise=sample_noise, comp_sum=comp_sum or None,
+            z_dim=z_dim, adversarial_weight=adversarial_weight, comp_sum=comp_sum or None,
             comp_latents_only=comp_latents_only or None,
         )  # fmt: skip
     except ValueError as e:
@@ -732,6 +732,7 @@ def train_cmd(
                "reencode": reencode,
                "motion_weight": motion_weight, "posterior_frames": posterior_frames,
                "beta_warmup": beta_warmup, "kl_free": kl_free, "teacher_posterior": teacher_posterior,
+               "sample_noise": sample_noise,
                "latent_transform": latent_transform, "posterior_shifts": posterior_shifts,
                "shift_votes": shift_votes, "vote_weights": vote_weights, "posterior_unit": posterior_unit,
                "comp_len": comp_len, "comp_frames": comp_frames, "comp_per_frame": comp_per_frame,

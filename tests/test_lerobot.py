@@ -147,6 +147,7 @@ def test_train_fit_map_transplant_and_predict_on_a_lerobot_dataset(tmp_path: Pat
     assert (doc["model"]["comp_len"], doc["model"]["comp_frames"]) == (2, 1)  # a composition a carry reaches
     assert doc["model"]["comp_per_frame"] is True  # that weighs as one predicted frame
     assert doc["model"]["beta_warmup"] == 600 and doc["model"]["kl_free"] == 12.0
+    assert doc["model"]["sample_noise"] == 0.25  # the generator trains on a narrower sample of q(z)
     # and the moves of 8 colour kinds of what changes, fitted on the training frames, among which
     # the motion weight is shared
     assert doc["model"]["colour_kinds"] == 8 and len(doc["model"]["kind_colours"]) == 24

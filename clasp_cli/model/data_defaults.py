@@ -16,6 +16,7 @@ UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
 UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
 UNDRAWN_KL_FREE = 12.0  # nats a transition: room for a move and what it pushes (PushT's z used all of 6)
+UNDRAWN_SAMPLE_NOISE = 0.25  # ModelConfig.sample_noise: PushT's latent models 0.90 px against 1.05–1.12 at 1
 UNDRAWN_COLOUR_KINDS = 8  # ModelConfig.colour_kinds: PushT's agent is one kind at 6 and 8, three at 12
 
 
@@ -26,7 +27,8 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
     and the baseline) the latent settings measured on PushT (docs/pusht.md): a posterior that reads
     the shift costs and the moves of UNDRAWN_COLOUR_KINDS colour kinds, among which the motion
     weight is shared, starts at its inputs' scale and multiplies the generator's output; a
-    bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats."""
+    bottleneck that opens over UNDRAWN_BETA_WARMUP steps above UNDRAWN_KL_FREE free nats, and a
+    generator that trains on samples of q(z) narrowed to UNDRAWN_SAMPLE_NOISE."""
     undrawn = variant in UNDRAWN
     latent = undrawn and not model_cfg.labeled
     return {
@@ -44,6 +46,7 @@ def data_defaults(model_cfg: ModelConfig, variant: str) -> dict:
         "latent_transform": latent or model_cfg.latent_transform,
         "beta_warmup": UNDRAWN_BETA_WARMUP if latent else model_cfg.beta_warmup,
         "kl_free": UNDRAWN_KL_FREE if latent else model_cfg.kl_free,
+        "sample_noise": UNDRAWN_SAMPLE_NOISE if latent else model_cfg.sample_noise,
         # a small agent's move weighs as much as that of what it pushes (docs/pusht.md)
         "colour_kinds": UNDRAWN_COLOUR_KINDS if latent else model_cfg.colour_kinds,
         "kind_weights": latent or model_cfg.kind_weights,
