@@ -13,8 +13,8 @@ for every checkpoint). Rows: the agent error
 (px at 64 px) and the share of frames where it is lost, beside the supervised model's own row and
 the latent model's (from the true moves through its MLP_lat). Also the reading's error: the RMS of
 read − true move, in px at 64 px; and the noise of the z its generator trains on, a sample of
-q(z): the RMS of MLP_act(sample) − MLP_act(mean), with the supervised model driven by the moves a
-sample reads. Prints JSON.
+q(z) (its noise scaled by the model's sample_noise): the RMS of MLP_act(sample) − MLP_act(mean),
+with the supervised model driven by the moves a sample reads. Prints JSON.
 """
 
 import argparse
@@ -69,10 +69,11 @@ def main() -> None:
         if maps is None:
             raise SystemExit(f"{path}: --latent takes a latent model with its map")
         with torch.no_grad():
-            read = maps.action(torch.tensor(sequence_latents(model, clips.frames))).numpy()
-            batches = range(0, len(read), 50)
+            mean = torch.tensor(sequence_latents(model, clips.frames))
+            batches = range(0, len(mean), 50)
             sample = [read_latents(model, to_tensor(clips.frames[i : i + 50], "cpu"), "sample", i) for i in batches]
-            sampled = maps.action(torch.cat(sample)).numpy()
+            trained = mean + model.cfg.sample_noise * (torch.cat(sample) - mean)  # what its generator trains on
+            read, sampled = maps.action(mean).numpy(), maps.action(trained).numpy()
         miss = read - clips.moves
         draws = [np.random.default_rng(seed).normal(size=miss.shape) * rms(miss) for seed in range(3)]
         noisy = [row(replace(clips, moves=clips.moves + d), sup, None) for d in draws]

@@ -16,7 +16,7 @@ UNDRAWN_MOTION_WEIGHT = 10.0
 UNDRAWN_BETA_WARMUP = 600  # steps: see ModelConfig.beta_warmup
 UNDRAWN_COMP_LEN, UNDRAWN_COMP_FRAMES = 2, 1  # ModelConfig.comp_frames
 UNDRAWN_KL_FREE = 12.0  # nats a transition: room for a move and what it pushes (PushT's z used all of 6)
-UNDRAWN_SAMPLE_NOISE = 0.25  # ModelConfig.sample_noise: PushT's latent models 0.90 px against 1.05–1.12 at 1
+UNDRAWN_SAMPLE_NOISE = 0.25  # ModelConfig.sample_noise: PushT's latent models 0.90–1.06 px, 1.05–1.12 at 1
 UNDRAWN_COLOUR_KINDS = 8  # ModelConfig.colour_kinds: PushT's agent is one kind at 6 and 8, three at 12
 
 
